@@ -1,0 +1,418 @@
+//! Frame sources: a V4L2 camera (`v4l:/dev/videoN`) or a recording (`recording:<path>`).
+//!
+//! Contract:
+//! - [`FrameSource::next_frame`] hands one frame (bytes trimmed to what the driver filled,
+//!   its V4L2 sequence number and monotonic capture timestamp) to a callback, or says why
+//!   there is none. Nothing is allocated per frame: the camera's buffers are the driver's
+//!   mmap'd ones, the recording's is one reused `Vec`.
+//! - Sequence gaps (frames the driver lost) are counted in [`SourceStats::gaps`]; buffers
+//!   the driver flags as erroneous (`V4L2_BUF_FLAG_ERROR`) or that are shorter than the
+//!   format needs are dropped and counted in [`SourceStats::corrupt`].
+//! - A camera that disappears (ENODEV, EIO, timeouts) yields [`SourceEvent::Lost`]; the
+//!   caller decides when to call [`FrameSource::reopen`] (the daemon backs off
+//!   exponentially while its link keeps sending status packets).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use f2m_runtime::frame::{FrameLayout, PixelFormat};
+use f2m_runtime::recording::Reader;
+
+/// Counters of a source.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SourceStats {
+    pub frames: u64,
+    /// Frames the driver skipped (sequence gaps).
+    pub gaps: u64,
+    /// Buffers dropped because the driver flagged them or they were short.
+    pub corrupt: u64,
+    pub reopens: u64,
+}
+
+/// One frame, borrowed from the source until the callback returns.
+pub struct Frame<'a> {
+    pub layout: FrameLayout,
+    pub bytes: &'a [u8],
+    pub seq: u32,
+    pub ts_capture_ns: u64,
+    /// Frames lost right before this one.
+    pub gap: u32,
+}
+
+/// What [`FrameSource::next_frame`] did.
+#[derive(Debug)]
+pub enum SourceEvent {
+    /// A frame went to the callback.
+    Frame,
+    /// A frame was dropped (flagged or short); try again.
+    Dropped,
+    /// No frame within the timeout, but the device is still there.
+    Timeout,
+    /// The end of a recording.
+    End,
+    /// The camera is gone (unplugged, driver unloaded, stream broken); reopen it.
+    Lost(String),
+}
+
+pub trait FrameSource: Send {
+    fn describe(&self) -> String;
+    fn layout(&self) -> FrameLayout;
+    fn next_frame(&mut self, f: &mut dyn FnMut(Frame<'_>)) -> SourceEvent;
+    /// Try to reopen after [`SourceEvent::Lost`]; `Err` says why it is not back yet.
+    fn reopen(&mut self) -> Result<(), String>;
+    fn stats(&self) -> SourceStats;
+}
+
+/// The `--source` argument.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SourceSpec {
+    V4l { device: PathBuf },
+    Recording { path: PathBuf },
+}
+
+impl std::str::FromStr for SourceSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if let Some(p) = s.strip_prefix("v4l:") {
+            Ok(SourceSpec::V4l { device: PathBuf::from(p) })
+        } else if let Some(p) = s.strip_prefix("recording:") {
+            Ok(SourceSpec::Recording { path: PathBuf::from(p) })
+        } else {
+            Err(format!(
+                "--source `{s}`: expected `v4l:/dev/videoN` or `recording:<path>`"
+            ))
+        }
+    }
+}
+
+// -------------------------------------------------------------------------------------
+// Recording source
+
+/// Frames from a recording, paced by their recorded timestamps (or as fast as possible),
+/// re-stamped with this host's monotonic clock at the moment they are "captured", so that
+/// latency from capture to emit is measured the same way as with a camera.
+pub struct RecordingSource {
+    reader: Reader,
+    path: PathBuf,
+    buf: Vec<u8>,
+    next: u32,
+    paced: bool,
+    /// (first recorded ts, wall instant it was replayed at)
+    origin: Option<(u64, Instant)>,
+    stats: SourceStats,
+    layout: FrameLayout,
+    last_seq: Option<u32>,
+    /// Loop the recording forever (for soak runs); otherwise End after the last frame.
+    looping: bool,
+}
+
+impl RecordingSource {
+    pub fn open(path: PathBuf, paced: bool, looping: bool) -> Result<Self, String> {
+        let mut reader = Reader::open(&path).map_err(|e| e.to_string())?;
+        if reader.frame_count() == 0 {
+            return Err(format!("{}: the recording has no frames", path.display()));
+        }
+        let meta = reader.read_meta(0).map_err(|e| e.to_string())?;
+        let layout = meta.layout;
+        Ok(RecordingSource {
+            reader,
+            path,
+            buf: Vec::new(),
+            next: 0,
+            paced,
+            origin: None,
+            stats: SourceStats::default(),
+            layout,
+            last_seq: None,
+            looping,
+        })
+    }
+
+    pub fn calibration_toml(&self) -> &str {
+        self.reader.calibration_toml()
+    }
+}
+
+impl FrameSource for RecordingSource {
+    fn describe(&self) -> String {
+        format!(
+            "recording {} ({} frames, {} {}x{})",
+            self.path.display(),
+            self.reader.frame_count(),
+            self.layout.pixel_format,
+            self.layout.width_px,
+            self.layout.height_px
+        )
+    }
+
+    fn layout(&self) -> FrameLayout {
+        self.layout
+    }
+
+    fn next_frame(&mut self, f: &mut dyn FnMut(Frame<'_>)) -> SourceEvent {
+        if self.next >= self.reader.frame_count() {
+            if !self.looping {
+                return SourceEvent::End;
+            }
+            self.next = 0;
+            self.origin = None;
+            self.last_seq = None;
+        }
+        let index = self.next;
+        self.next += 1;
+        let frame = match self.reader.read_frame(index, &mut self.buf) {
+            Ok(fr) => fr,
+            Err(e) if e.is_corrupt_frame() => {
+                eprintln!("fish2meshd: {e}; frame skipped");
+                self.stats.corrupt += 1;
+                return SourceEvent::Dropped;
+            }
+            Err(e) => return SourceEvent::Lost(e.to_string()),
+        };
+        let meta = frame.meta;
+        if self.paced {
+            let now = Instant::now();
+            let (t0, w0) = *self.origin.get_or_insert((meta.ts_capture_ns, now));
+            let due = w0 + Duration::from_nanos(meta.ts_capture_ns.saturating_sub(t0));
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let gap = match self.last_seq {
+            Some(prev) => meta.v4l2_sequence.wrapping_sub(prev).saturating_sub(1),
+            None => 0,
+        };
+        self.last_seq = Some(meta.v4l2_sequence);
+        self.stats.gaps += gap as u64;
+        self.stats.frames += 1;
+        f(Frame {
+            layout: meta.layout,
+            bytes: frame.payload,
+            seq: meta.v4l2_sequence,
+            ts_capture_ns: f2m_runtime::link::clock::monotonic_now_ns(),
+            gap,
+        });
+        SourceEvent::Frame
+    }
+
+    fn reopen(&mut self) -> Result<(), String> {
+        let reader = Reader::open(&self.path).map_err(|e| e.to_string())?;
+        self.reader = reader;
+        self.stats.reopens += 1;
+        Ok(())
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.stats
+    }
+}
+
+// -------------------------------------------------------------------------------------
+// V4L2 source
+
+/// What the camera should deliver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraRequest {
+    pub pixel_format: PixelFormat,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fps: u32,
+    pub buffers: u32,
+    pub timeout: Duration,
+}
+
+pub fn fourcc_of(p: PixelFormat) -> v4l::FourCC {
+    match p {
+        PixelFormat::Yuyv => v4l::FourCC::new(b"YUYV"),
+        PixelFormat::Grey => v4l::FourCC::new(b"GREY"),
+        PixelFormat::Rgb24 => v4l::FourCC::new(b"RGB3"),
+        PixelFormat::Mjpeg => v4l::FourCC::new(b"MJPG"),
+    }
+}
+
+/// An open, streaming camera. The stream borrows nothing: `v4l`'s `MmapStream` keeps
+/// an `Arc` of the device handle, so the device and its stream move together.
+struct Open {
+    stream: v4l::io::mmap::Stream<'static>,
+    layout: FrameLayout,
+    fps_read_back: f64,
+}
+
+pub struct V4lSource {
+    device: PathBuf,
+    request: CameraRequest,
+    open: Option<Open>,
+    stats: SourceStats,
+    last_seq: Option<u32>,
+    layout: FrameLayout,
+}
+
+fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, String> {
+    use v4l::video::Capture;
+    let dev = v4l::Device::with_path(device)
+        .map_err(|e| format!("{}: cannot open: {e}", device.display()))?;
+    let caps = dev
+        .query_caps()
+        .map_err(|e| format!("{}: VIDIOC_QUERYCAP: {e}", device.display()))?;
+    if !caps.capabilities.contains(v4l::capability::Flags::VIDEO_CAPTURE) {
+        return Err(format!(
+            "{} ({}): not a single-planar video capture device",
+            device.display(),
+            caps.card
+        ));
+    }
+    let mut fmt = dev
+        .format()
+        .map_err(|e| format!("{}: VIDIOC_G_FMT: {e}", device.display()))?;
+    fmt.width = req.width_px;
+    fmt.height = req.height_px;
+    fmt.fourcc = fourcc_of(req.pixel_format);
+    let fmt = dev
+        .set_format(&fmt)
+        .map_err(|e| format!("{}: VIDIOC_S_FMT: {e}", device.display()))?;
+    if fmt.fourcc != fourcc_of(req.pixel_format)
+        || fmt.width != req.width_px
+        || fmt.height != req.height_px
+    {
+        return Err(format!(
+            "{}: asked for {} {}x{}, the driver gave {} {}x{}",
+            device.display(),
+            req.pixel_format,
+            req.width_px,
+            req.height_px,
+            fmt.fourcc,
+            fmt.width,
+            fmt.height
+        ));
+    }
+    let params = v4l::video::capture::Parameters::with_fps(req.fps);
+    let got = dev
+        .set_params(&params)
+        .map_err(|e| format!("{}: VIDIOC_S_PARM ({} fps): {e}", device.display(), req.fps))?;
+    let fps_read_back = if got.interval.numerator > 0 {
+        got.interval.denominator as f64 / got.interval.numerator as f64
+    } else {
+        0.0
+    };
+    let stride_bytes = if req.pixel_format == PixelFormat::Mjpeg { 0 } else { fmt.stride };
+    let layout = FrameLayout { pixel_format: req.pixel_format, width_px: fmt.width, height_px: fmt.height, stride_bytes };
+    let min = usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX);
+    layout.check(min).map_err(|e| format!("{}: {e}", device.display()))?;
+    let mut stream =
+        v4l::io::mmap::Stream::with_buffers(&dev, v4l::buffer::Type::VideoCapture, req.buffers)
+            .map_err(|e| format!("{}: VIDIOC_REQBUFS/mmap: {e}", device.display()))?;
+    stream.set_timeout(req.timeout);
+    Ok(Open { stream, layout, fps_read_back })
+}
+
+impl V4lSource {
+    pub fn open(device: PathBuf, request: CameraRequest) -> Result<Self, String> {
+        let open = open_camera(&device, &request)?;
+        let layout = open.layout;
+        eprintln!(
+            "fish2meshd: {}: {} {}x{} stride {} at {:.2} fps (asked {})",
+            device.display(),
+            layout.pixel_format,
+            layout.width_px,
+            layout.height_px,
+            layout.stride_bytes,
+            open.fps_read_back,
+            request.fps
+        );
+        Ok(V4lSource { device, request, open: Some(open), stats: SourceStats::default(), last_seq: None, layout })
+    }
+}
+
+fn is_gone(e: &std::io::Error) -> bool {
+    // ENODEV (unplugged), EIO (driver error), ENXIO/ESHUTDOWN-like failures: the stream
+    // cannot be used any more.
+    matches!(e.raw_os_error(), Some(19) | Some(5) | Some(6) | Some(32) | Some(108) | Some(9))
+}
+
+impl FrameSource for V4lSource {
+    fn describe(&self) -> String {
+        format!(
+            "camera {} ({} {}x{} at {} fps)",
+            self.device.display(),
+            self.request.pixel_format,
+            self.request.width_px,
+            self.request.height_px,
+            self.request.fps
+        )
+    }
+
+    fn layout(&self) -> FrameLayout {
+        self.layout
+    }
+
+    fn next_frame(&mut self, f: &mut dyn FnMut(Frame<'_>)) -> SourceEvent {
+        use v4l::io::traits::CaptureStream;
+        let Some(open) = self.open.as_mut() else {
+            return SourceEvent::Lost("the camera is not open".into());
+        };
+        let (buf, meta) = match open.stream.next() {
+            Ok(x) => x,
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                // v4l's stream cannot go on after a timeout (its next `next` requeues a
+                // buffer it never dequeued): drop it and reopen.
+                self.open = None;
+                return SourceEvent::Lost(format!("{}: no frame within {:?}", self.device.display(), self.request.timeout));
+            }
+            Err(e) => {
+                let gone = is_gone(&e);
+                self.open = None;
+                return SourceEvent::Lost(format!(
+                    "{}: {}{e}",
+                    self.device.display(),
+                    if gone { "device gone: " } else { "" }
+                ));
+            }
+        };
+        let gap = match self.last_seq {
+            Some(prev) => meta.sequence.wrapping_sub(prev).saturating_sub(1),
+            None => 0,
+        };
+        self.last_seq = Some(meta.sequence);
+        self.stats.gaps += gap as u64;
+        if meta.flags.contains(v4l::buffer::Flags::ERROR) {
+            self.stats.corrupt += 1;
+            return SourceEvent::Dropped;
+        }
+        let used = (meta.bytesused as usize).min(buf.len());
+        let bytes = &buf[..used];
+        let layout = open.layout;
+        if layout.check(bytes.len()).is_err() {
+            self.stats.corrupt += 1;
+            return SourceEvent::Dropped;
+        }
+        let ts_capture_ns = meta.timestamp.sec as u64 * 1_000_000_000 + meta.timestamp.usec as u64 * 1000;
+        self.stats.frames += 1;
+        f(Frame { layout, bytes, seq: meta.sequence, ts_capture_ns, gap });
+        SourceEvent::Frame
+    }
+
+    fn reopen(&mut self) -> Result<(), String> {
+        self.open = None;
+        let open = open_camera(&self.device, &self.request)?;
+        if open.layout != self.layout {
+            return Err(format!(
+                "{}: came back as {} {}x{}, expected {} {}x{}",
+                self.device.display(),
+                open.layout.pixel_format,
+                open.layout.width_px,
+                open.layout.height_px,
+                self.layout.pixel_format,
+                self.layout.width_px,
+                self.layout.height_px
+            ));
+        }
+        self.open = Some(open);
+        self.last_seq = None;
+        self.stats.reopens += 1;
+        Ok(())
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.stats
+    }
+}

@@ -1,0 +1,36 @@
+"""Evaluation metrics (millimetres in, millimetres out).
+
+PA-* use the per-frame similarity transform with scale and the reflection (determinant)
+fix, as 4D-Humans `compute_similarity_transform` (Umeyama): the prediction is aligned to
+the ground truth before the mean per-point distance is taken.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def similarity_align(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Align `pred [N,P,3]` to `gt [N,P,3]` by the best s R + t per frame."""
+    mu_p = pred.mean(axis=1, keepdims=True)
+    mu_g = gt.mean(axis=1, keepdims=True)
+    x1 = pred - mu_p
+    x2 = gt - mu_g
+    var1 = (x1 ** 2).sum(axis=(1, 2))
+    k = np.einsum("npi,npj->nij", x1, x2)  # [N,3,3] = X1^T X2
+    u, _, vt = np.linalg.svd(k)
+    v = np.transpose(vt, (0, 2, 1))
+    z = np.tile(np.eye(3), (pred.shape[0], 1, 1))
+    z[:, -1, -1] *= np.sign(np.linalg.det(np.einsum("nij,nkj->nik", u, v)))  # det(U V^T)
+    r = np.einsum("nij,njk,nlk->nil", v, z, u)  # V Z U^T
+    trace = np.einsum("nii->n", np.einsum("nij,njk->nik", r, k))
+    scale = trace / np.maximum(var1, 1e-12)
+    t = mu_g[:, 0] - scale[:, None] * np.einsum("nij,nj->ni", r, mu_p[:, 0])
+    return scale[:, None, None] * np.einsum("nij,npj->npi", r, pred) + t[:, None, :]
+
+
+def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
+    return float(np.linalg.norm(pred - gt, axis=-1).mean())
+
+
+def pa_mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
+    return mpjpe(similarity_align(pred, gt), gt)

@@ -1,0 +1,193 @@
+//! tract inference for the Fish2Mesh graph: load once, run per frame.
+//!
+//! Contract:
+//! - [`Engine::load`] reads an ONNX file (or a tract NNEF archive, `.nnef.tgz` / `.nnef.tar`,
+//!   written once by `f2m convert`, which loads several times faster), pins the input facts
+//!   to the model's fixed shapes (`image` `[1, 3, H, W]`, `epe` `[1, T, C]`), optimises the
+//!   graph, and spawns one `SimpleState` that every frame reuses.
+//! - The image tensor is allocated once. Per frame the caller writes the remapped,
+//!   normalised pixels straight into it ([`Engine::image_mut`]) and calls [`Engine::run`];
+//!   the tensor is handed to tract as a shared reference (no copy), and so is the EPE
+//!   tensor, which is set once ([`Engine::set_epe`]) from its table.
+//! - tract allocates its intermediate tensors inside `run` (it has no arena on CPU); the
+//!   project's own code around it allocates nothing per frame. `tests/tests/alloc_*.rs`
+//!   counts both.
+//! - The output `params` (157 f32, `ARCHITECTURE.md` "Model graph") is copied into a
+//!   caller-owned array.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+
+/// Length of the `params` output.
+pub const N_PARAMS: usize = 157;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error("{path}: cannot load the model: {source:#}")]
+    Load { path: PathBuf, source: TractError },
+    #[error("{path}: the graph has {found} inputs, expected {expected} (image{epe})", epe = if *.expected == 2 { ", epe" } else { "" })]
+    InputCount { path: PathBuf, expected: usize, found: usize },
+    #[error("{path}: output `params` has {found} values, expected {expected}")]
+    OutputLen { path: PathBuf, expected: usize, found: usize },
+    #[error("{path}: cannot optimise the graph for input image {h}x{w}: {source:#}")]
+    Optimise { path: PathBuf, h: usize, w: usize, source: TractError },
+    #[error("epe tensor: expected [1, {tokens}, {dim}] ({} values), found {found} values", tokens * dim)]
+    EpeShape { tokens: usize, dim: usize, found: usize },
+    #[error("the model was built without an `epe` input, but an EPE tensor was given")]
+    NoEpeInput,
+    #[error("the `epe` input has not been set (Engine::set_epe)")]
+    EpeMissing,
+    #[error("inference failed: {0:#}")]
+    Run(TractError),
+    #[error("the image tensor is still shared with tract after the previous run")]
+    ImageShared,
+}
+
+/// Fixed shapes of the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shapes {
+    pub input_h: usize,
+    pub input_w: usize,
+    /// `(tokens, channels)` of the `epe` input, if the graph has one.
+    pub epe: Option<(usize, usize)>,
+}
+
+pub struct Engine {
+    path: PathBuf,
+    plan: Arc<TypedRunnableModel>,
+    state: TypedSimpleState,
+    image: Arc<Tensor>,
+    epe: Option<TValue>,
+    shapes: Shapes,
+}
+
+fn is_nnef(path: &Path) -> bool {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    name.ends_with(".nnef.tgz") || name.ends_with(".nnef.tar") || name.ends_with(".nnef")
+}
+
+impl Engine {
+    /// Load, pin shapes, optimise, and spawn the state.
+    pub fn load(path: impl AsRef<Path>, shapes: Shapes) -> Result<Engine, EngineError> {
+        let path = path.as_ref().to_path_buf();
+        let load_err = |e: TractError| EngineError::Load { path: path.clone(), source: e };
+        let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
+        let (h, w) = (shapes.input_h, shapes.input_w);
+        let typed: TypedModel = if is_nnef(&path) {
+            let nnef = tract_nnef::nnef().with_onnx();
+            let m = nnef.model_for_path(&path).map_err(load_err)?;
+            if m.inputs.len() != expected_inputs {
+                return Err(EngineError::InputCount {
+                    path,
+                    expected: expected_inputs,
+                    found: m.inputs.len(),
+                });
+            }
+            m
+        } else {
+            let mut m = tract_onnx::onnx().model_for_path(&path).map_err(load_err)?;
+            if m.inputs.len() != expected_inputs {
+                return Err(EngineError::InputCount {
+                    path,
+                    expected: expected_inputs,
+                    found: m.inputs.len(),
+                });
+            }
+            let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
+            m.set_input_fact(0, f32::fact([1, 3, h, w]).into()).map_err(opt)?;
+            if let Some((t, c)) = shapes.epe {
+                m.set_input_fact(1, f32::fact([1, t, c]).into()).map_err(opt)?;
+            }
+            m.into_typed().map_err(opt)?
+        };
+        let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
+        let optimised = typed.into_optimized().map_err(opt)?;
+        let out_len: usize = optimised
+            .output_fact(0)
+            .map_err(opt)?
+            .shape
+            .as_concrete()
+            .map(|d| d.iter().product())
+            .unwrap_or(0);
+        if out_len != N_PARAMS {
+            return Err(EngineError::OutputLen { path, expected: N_PARAMS, found: out_len });
+        }
+        let plan = optimised.into_runnable().map_err(opt)?;
+        let state = plan.spawn().map_err(opt)?;
+        let image = Arc::new(Tensor::zero::<f32>(&[1, 3, h, w]).map_err(opt)?);
+        Ok(Engine { path, plan, state, image, epe: None, shapes })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn shapes(&self) -> Shapes {
+        self.shapes
+    }
+
+    /// Set the EPE input once (from its table); every run shares it.
+    pub fn set_epe(&mut self, epe_tc: &[f32]) -> Result<(), EngineError> {
+        let (t, c) = self.shapes.epe.ok_or(EngineError::NoEpeInput)?;
+        if epe_tc.len() != t * c {
+            return Err(EngineError::EpeShape { tokens: t, dim: c, found: epe_tc.len() });
+        }
+        let tensor = Tensor::from_shape(&[1, t, c], epe_tc).map_err(EngineError::Run)?;
+        self.epe = Some(tensor.into_tvalue());
+        Ok(())
+    }
+
+    /// The `[1, 3, H, W]` input, to be filled in place before [`Engine::run`].
+    pub fn image_mut(&mut self) -> Result<&mut [f32], EngineError> {
+        let t = Arc::get_mut(&mut self.image).ok_or(EngineError::ImageShared)?;
+        let view = t.to_plain_array_view_mut::<f32>().map_err(EngineError::Run)?;
+        view.into_slice()
+            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the image tensor is not contiguous")))
+    }
+
+    /// One inference on the current image; `params` receives the output.
+    pub fn run(&mut self, params: &mut [f32; N_PARAMS]) -> Result<(), EngineError> {
+        // A `TVec` holds up to four values inline: building it allocates nothing.
+        let mut inputs: TVec<TValue> = tvec![TValue::from_const(self.image.clone())];
+        if self.shapes.epe.is_some() {
+            let epe = self.epe.as_ref().ok_or(EngineError::EpeMissing)?;
+            inputs.push(epe.clone());
+        }
+        let outputs = self.state.run(inputs).map_err(EngineError::Run)?;
+        let out = outputs
+            .first()
+            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no output")))?;
+        let arr = out.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
+        let view = arr
+            .as_slice()
+            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the output is not contiguous")))?;
+        if view.len() != N_PARAMS {
+            return Err(EngineError::OutputLen {
+                path: self.path.clone(),
+                expected: N_PARAMS,
+                found: view.len(),
+            });
+        }
+        params.copy_from_slice(view);
+        Ok(())
+    }
+
+    /// Write the optimised graph as a tract NNEF archive (`.nnef.tgz`), which
+    /// [`Engine::load`] reads back faster than ONNX.
+    pub fn write_nnef(&self, out: impl AsRef<Path>) -> Result<(), EngineError> {
+        let out = out.as_ref();
+        let err = |e: TractError| EngineError::Load { path: out.to_path_buf(), source: e };
+        let file = std::fs::File::create(out).map_err(|e| err(e.into()))?;
+        let gz = flate2_writer(file);
+        let nnef = tract_nnef::nnef().with_onnx();
+        let w = nnef.write_to_tar(self.plan.model(), gz).map_err(err)?;
+        w.finish().map_err(|e| err(e.into()))?;
+        Ok(())
+    }
+}
+
+fn flate2_writer(file: std::fs::File) -> flate2::write::GzEncoder<std::fs::File> {
+    flate2::write::GzEncoder::new(file, flate2::Compression::default())
+}

@@ -1,0 +1,44 @@
+//! The joints link: what the headset sends, and how it reaches a receiver.
+//!
+//! Layers, bottom up (byte layouts, clocks and versioning rules: `PROTOCOL.md` at the
+//! workspace root, which is the contract; this module implements it):
+//!
+//! - [`wire`]: the packet. A checked view [`Packet`] over caller-owned bytes and the parsed
+//!   value [`Repr`] (`parse` / `emit` / `buffer_len`). Little-endian, magic `"FM"`,
+//!   version [`VERSION`], CRC-32/ISO-HDLC last. Kinds: [`Pose`] (24 joints in the head
+//!   frame, optional rotations and betas), [`Heartbeat`], [`Status`]. `no_std`.
+//! - [`framing`]: COBS framing with a `0x00` delimiter for byte links (UART, a qemu
+//!   serial port): [`FramedWriter`] over any `embedded_io::Write` and the streaming
+//!   [`FrameDecoder`]. `no_std`.
+//! - [`stats`]: [`LinkStats`], the receiver's book-keeping (gaps, reordering, duplicates,
+//!   corrupt packets, latency) from sequence numbers and timestamps. `no_std`.
+//! - `udp` (`std`): one packet per datagram, [`UdpLink`] (never blocks) and
+//!   [`UdpReceiver`]; `clock` (`std`): the protocol's timestamp clock.
+//! - `fault` (`std`, for tests): a seeded [`fault::FaultInjector`] that drops, flips,
+//!   duplicates, reorders and truncates packets or frames.
+//!
+//! Every buffer is fixed-size and owned by the caller or by the link value: nothing here
+//! allocates per packet. Capacities are the consts [`MAX_PACKET_LEN`] and
+//! [`MAX_FRAME_LEN`].
+
+pub mod framing;
+pub mod stats;
+pub mod wire;
+
+#[cfg(feature = "std")]
+pub mod clock;
+#[cfg(feature = "std")]
+pub mod fault;
+#[cfg(feature = "std")]
+pub mod udp;
+
+pub use framing::{FrameDecoder, FrameError, FrameStats, FramedWriter, LinkError, MAX_FRAME_LEN};
+pub use stats::{Accepted, Arrival, LatencyStats, LinkStats};
+pub use wire::{
+    DecodeError, Heartbeat, Kind, Message, Packet, Pose, Repr, SequenceCounter, Status,
+    TrackingState, BETA_COUNT, FLAG_BETAS, FLAG_ROTATIONS, JOINT_COUNT, MAGIC, MAX_PACKET_LEN,
+    VERSION,
+};
+
+#[cfg(feature = "std")]
+pub use udp::{UdpLink, UdpOpenError, UdpReceiver, UdpRecvError, UdpSendError};

@@ -1,0 +1,428 @@
+//! The model: what the ONNX file says about itself ([`meta`]), and (to come) the tract
+//! loader and runner.
+
+// ----------------------------------------------------------------------------------------
+// Model metadata (translate time). Kept in its own module: the tract loader goes beside it.
+
+/// Reading a Fish2Mesh ONNX model's metadata and learned EPE table, without building the
+/// graph.
+///
+/// Contract (`ARCHITECTURE.md`, "Model graph"):
+/// - `metadata_props` must hold `fish2mesh.format` = `1`, `fish2mesh.variant`,
+///   `fish2mesh.input_hw` (`"H,W"`), `fish2mesh.patch`, `fish2mesh.fov_deg`
+///   (`"fov_h,fov_v"`), `fish2mesh.epe` (`sphere` | `learned2d` | `none`),
+///   `fish2mesh.epe_bins` (B) and `fish2mesh.epe_dim` (C).
+/// - The initializer `fish2mesh.epe_table` (f32; `[B^3, C]` for `sphere`, `[T, C]` for
+///   `learned2d`; absent or ignored for `none`) is read; it is used by no node.
+/// - Graph inputs `image` f32 `[1, 3, H, W]` and (unless `epe = none`) `epe` f32
+///   `[1, T, C]`, output `params` f32 `[1, 157]`, with `T = (H/p) (W/p)`.
+/// - [`ModelMeta::model_id`] is FNV-1a 64 over `"f2m.model.v1"`, then for each of the
+///   eight keys above in that order `key 0x00 value 0x00`, then the table's dims (u64 LE
+///   each) and its f32 values (LE bytes). Tables made for the model carry it.
+#[cfg(feature = "model")]
+pub mod meta {
+    use std::path::{Path, PathBuf};
+
+    use tract_onnx::pb;
+    use tract_onnx::prelude::Framework;
+
+    use crate::epe::EpeSpec;
+    use crate::remap::EquirectSpec;
+    use crate::table::Fnv1a64;
+
+    /// The metadata keys, in model-id order.
+    pub const KEYS: [&str; 8] = [
+        "fish2mesh.format",
+        "fish2mesh.variant",
+        "fish2mesh.input_hw",
+        "fish2mesh.patch",
+        "fish2mesh.fov_deg",
+        "fish2mesh.epe",
+        "fish2mesh.epe_bins",
+        "fish2mesh.epe_dim",
+    ];
+    /// Name of the learned-table initializer.
+    pub const EPE_TABLE: &str = "fish2mesh.epe_table";
+    /// Length of the `params` output.
+    pub const N_PARAMS: usize = 157;
+
+    /// Kind of position embedding the model was trained with.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum EpeKind {
+        /// The paper's EPE: `[B^3, C]` table indexed through the sphere (eqs. 5-6).
+        Sphere,
+        /// A plain learned `[T, C]` table per token.
+        Learned2d,
+        /// No position embedding input.
+        None,
+    }
+
+    /// One graph input or output.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub struct IoSpec {
+        pub name: String,
+        /// ONNX `TensorProto.DataType` (1 = float).
+        pub elem_type: i32,
+        /// Dims; `None` for symbolic or missing ones.
+        pub shape: Vec<Option<i64>>,
+    }
+
+    /// What a Fish2Mesh ONNX file says about itself.
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct ModelMeta {
+        pub path: PathBuf,
+        pub variant: String,
+        pub input_h: u32,
+        pub input_w: u32,
+        pub patch: u32,
+        pub fov_h_deg: f64,
+        pub fov_v_deg: f64,
+        pub epe: EpeKind,
+        pub epe_bins: u32,
+        pub epe_dim: u32,
+        /// `fish2mesh.epe_table`, row-major (empty for `EpeKind::None`).
+        pub epe_table: Vec<f32>,
+        pub epe_table_dims: Vec<usize>,
+        pub inputs: Vec<IoSpec>,
+        pub outputs: Vec<IoSpec>,
+        /// All `metadata_props`, in file order.
+        pub metadata: Vec<(String, String)>,
+        pub model_id: u64,
+    }
+
+    /// Why a model's metadata cannot be used.
+    #[derive(Debug, thiserror::Error)]
+    pub enum ModelMetaError {
+        #[error("{file}: cannot read the ONNX model: {msg}")]
+        Read { file: String, msg: String },
+        #[error("{file}: metadata_props: missing key `{key}` (expected {expected})")]
+        MissingKey { file: String, key: &'static str, expected: &'static str },
+        #[error("{file}: metadata_props `{key}`: expected {expected}, found `{found}`")]
+        BadValue { file: String, key: &'static str, expected: String, found: String },
+        #[error("{file}: missing initializer `{name}` (expected {expected})")]
+        MissingInitializer { file: String, name: &'static str, expected: String },
+        #[error("{file}: initializer `{name}` {field}: expected {expected}, found {found}")]
+        BadInitializer { file: String, name: &'static str, field: &'static str, expected: String, found: String },
+        #[error("{file}: graph {what} `{name}`: missing (expected {expected})")]
+        MissingIo { file: String, what: &'static str, name: &'static str, expected: String },
+        #[error("{file}: graph {what} `{name}`: expected {expected}, found {found}")]
+        BadIo { file: String, what: &'static str, name: &'static str, expected: String, found: String },
+    }
+
+    fn io_spec(v: &pb::ValueInfoProto) -> IoSpec {
+        let mut elem_type = 0;
+        let mut shape = Vec::new();
+        if let Some(pb::type_proto::Value::TensorType(t)) = v.r#type.as_ref().and_then(|t| t.value.as_ref()) {
+            elem_type = t.elem_type;
+            if let Some(s) = &t.shape {
+                shape = s
+                    .dim
+                    .iter()
+                    .map(|d| match d.value {
+                        Some(pb::tensor_shape_proto::dimension::Value::DimValue(n)) => Some(n),
+                        _ => None,
+                    })
+                    .collect();
+            }
+        }
+        IoSpec { name: v.name.clone(), elem_type, shape }
+    }
+
+    fn shape_str(s: &[Option<i64>]) -> String {
+        let parts: Vec<String> = s.iter().map(|d| d.map_or("?".into(), |n| n.to_string())).collect();
+        format!("[{}]", parts.join(", "))
+    }
+
+    impl ModelMeta {
+        /// Read `path` (protobuf only; the graph is not built).
+        pub fn from_onnx(path: impl AsRef<Path>) -> Result<ModelMeta, ModelMetaError> {
+            let path = path.as_ref();
+            let file = path.display().to_string();
+            let proto = tract_onnx::onnx()
+                .proto_model_for_path(path)
+                .map_err(|e| ModelMetaError::Read { file: file.clone(), msg: format!("{e:#}") })?;
+            Self::from_proto(&proto, path)
+        }
+
+        /// Read an already-decoded `ModelProto`; `path` is used in messages.
+        pub fn from_proto(proto: &pb::ModelProto, path: &Path) -> Result<ModelMeta, ModelMetaError> {
+            let file = path.display().to_string();
+            let metadata: Vec<(String, String)> =
+                proto.metadata_props.iter().map(|p| (p.key.clone(), p.value.clone())).collect();
+            let get = |key: &'static str, expected: &'static str| -> Result<&str, ModelMetaError> {
+                metadata
+                    .iter()
+                    .find(|(k, _)| k == key)
+                    .map(|(_, v)| v.trim())
+                    .ok_or(ModelMetaError::MissingKey { file: file.clone(), key, expected })
+            };
+            let bad = |key: &'static str, expected: &str, found: &str| ModelMetaError::BadValue {
+                file: file.clone(),
+                key,
+                expected: expected.into(),
+                found: found.into(),
+            };
+            let format = get(KEYS[0], "`1`")?;
+            if format != "1" {
+                return Err(bad(KEYS[0], "`1`", format));
+            }
+            let variant = get(KEYS[1], "the model variant's name")?.to_string();
+            let hw = get(KEYS[2], "`H,W`")?;
+            let (input_h, input_w) = hw
+                .split_once(',')
+                .and_then(|(h, w)| Some((h.trim().parse::<u32>().ok()?, w.trim().parse::<u32>().ok()?)))
+                .filter(|&(h, w)| h > 0 && w > 0)
+                .ok_or_else(|| bad(KEYS[2], "`H,W` (two whole numbers > 0)", hw))?;
+            let patch_s = get(KEYS[3], "the patch size in pixels")?;
+            let patch = patch_s
+                .parse::<u32>()
+                .ok()
+                .filter(|&p| p > 0 && input_h % p == 0 && input_w % p == 0)
+                .ok_or_else(|| bad(KEYS[3], &format!("a whole number > 0 dividing {input_h} and {input_w}"), patch_s))?;
+            let fov = get(KEYS[4], "`fov_h,fov_v` in degrees")?;
+            let (fov_h_deg, fov_v_deg) = fov
+                .split_once(',')
+                .and_then(|(h, v)| Some((h.trim().parse::<f64>().ok()?, v.trim().parse::<f64>().ok()?)))
+                .filter(|&(h, v)| h > 0.0 && h <= 360.0 && v > 0.0 && v <= 180.0)
+                .ok_or_else(|| bad(KEYS[4], "`fov_h,fov_v` in degrees, fov_h in (0, 360], fov_v in (0, 180]", fov))?;
+            let epe_s = get(KEYS[5], "`sphere`, `learned2d` or `none`")?;
+            let epe = match epe_s {
+                "sphere" => EpeKind::Sphere,
+                "learned2d" => EpeKind::Learned2d,
+                "none" => EpeKind::None,
+                other => return Err(bad(KEYS[5], "`sphere`, `learned2d` or `none`", other)),
+            };
+            let num = |key: &'static str, expected: &'static str, range: core::ops::RangeInclusive<u32>| {
+                let s = get(key, expected)?;
+                s.parse::<u32>().ok().filter(|v| range.contains(v)).ok_or_else(|| bad(key, expected, s))
+            };
+            let (epe_bins, epe_dim) = match epe {
+                EpeKind::None => (
+                    metadata.iter().find(|(k, _)| k == KEYS[6]).and_then(|(_, v)| v.trim().parse().ok()).unwrap_or(0),
+                    metadata.iter().find(|(k, _)| k == KEYS[7]).and_then(|(_, v)| v.trim().parse().ok()).unwrap_or(0),
+                ),
+                _ => (
+                    num(KEYS[6], "the bin count B, 1 to 40", 1..=crate::epe::MAX_BINS)?,
+                    num(KEYS[7], "the embedding width C, at least 1", 1..=u32::MAX)?,
+                ),
+            };
+            let tokens = (input_h / patch) as usize * (input_w / patch) as usize;
+            let rows = match epe {
+                EpeKind::Sphere => (epe_bins as usize).pow(3),
+                EpeKind::Learned2d => tokens,
+                EpeKind::None => 0,
+            };
+
+            let graph = proto.graph.as_ref().ok_or_else(|| ModelMetaError::Read {
+                file: file.clone(),
+                msg: "the ModelProto has no graph".into(),
+            })?;
+            let (epe_table, epe_table_dims) = if epe == EpeKind::None {
+                (Vec::new(), Vec::new())
+            } else {
+                let expected_dims = format!("[{rows}, {epe_dim}]");
+                let t = graph.initializer.iter().find(|t| t.name == EPE_TABLE).ok_or_else(|| {
+                    ModelMetaError::MissingInitializer {
+                        file: file.clone(),
+                        name: EPE_TABLE,
+                        expected: format!("f32 {expected_dims}"),
+                    }
+                })?;
+                let bad_init = |field: &'static str, expected: String, found: String| ModelMetaError::BadInitializer {
+                    file: file.clone(),
+                    name: EPE_TABLE,
+                    field,
+                    expected,
+                    found,
+                };
+                if t.data_type != pb::tensor_proto::DataType::Float as i32 {
+                    return Err(bad_init("data_type", "1 (FLOAT)".into(), t.data_type.to_string()));
+                }
+                if t.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
+                    return Err(bad_init("data_location", "data inside the model file".into(), "EXTERNAL".into()));
+                }
+                let dims: Vec<usize> = t.dims.iter().map(|&d| d.max(0) as usize).collect();
+                if dims != [rows, epe_dim as usize] {
+                    return Err(bad_init("dims", expected_dims, format!("{:?}", t.dims)));
+                }
+                let n = rows * epe_dim as usize;
+                let values: Vec<f32> = if !t.raw_data.is_empty() {
+                    if t.raw_data.len() != n * 4 {
+                        return Err(bad_init("raw_data", format!("{} bytes", n * 4), format!("{} bytes", t.raw_data.len())));
+                    }
+                    t.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+                } else {
+                    if t.float_data.len() != n {
+                        return Err(bad_init("float_data", format!("{n} values"), format!("{} values", t.float_data.len())));
+                    }
+                    t.float_data.clone()
+                };
+                if let Some(i) = values.iter().position(|x| !x.is_finite()) {
+                    return Err(bad_init("values", "finite numbers".into(), format!("{} at index {i}", values[i])));
+                }
+                (values, dims)
+            };
+
+            let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
+            let inputs: Vec<IoSpec> =
+                graph.input.iter().filter(|i| !initializers.contains(&i.name.as_str())).map(io_spec).collect();
+            let outputs: Vec<IoSpec> = graph.output.iter().map(io_spec).collect();
+            let check_io = |what: &'static str, list: &[IoSpec], name: &'static str, want: &[i64]| {
+                let want_s = format!("f32 {}", shape_str(&want.iter().map(|&d| Some(d)).collect::<Vec<_>>()));
+                let io = list.iter().find(|i| i.name == name).ok_or_else(|| ModelMetaError::MissingIo {
+                    file: file.clone(),
+                    what,
+                    name,
+                    expected: want_s.clone(),
+                })?;
+                let ok = io.elem_type == 1
+                    && io.shape.len() == want.len()
+                    && io.shape.iter().zip(want).enumerate().all(|(i, (d, &w))| *d == Some(w) || (i == 0 && d.is_none()));
+                if ok {
+                    Ok(())
+                } else {
+                    Err(ModelMetaError::BadIo {
+                        file: file.clone(),
+                        what,
+                        name,
+                        expected: want_s,
+                        found: format!("elem_type {} {}", io.elem_type, shape_str(&io.shape)),
+                    })
+                }
+            };
+            check_io("input", &inputs, "image", &[1, 3, i64::from(input_h), i64::from(input_w)])?;
+            if epe != EpeKind::None {
+                check_io("input", &inputs, "epe", &[1, tokens as i64, i64::from(epe_dim)])?;
+            }
+            check_io("output", &outputs, "params", &[1, N_PARAMS as i64])?;
+
+            let mut h = Fnv1a64::new();
+            h.bytes(b"f2m.model.v1");
+            for key in KEYS {
+                h.bytes(key.as_bytes());
+                h.bytes(&[0]);
+                let v = metadata.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str()).unwrap_or("");
+                h.bytes(v.as_bytes());
+                h.bytes(&[0]);
+            }
+            for &d in &epe_table_dims {
+                h.u64(d as u64);
+            }
+            for x in &epe_table {
+                h.bytes(&x.to_le_bytes());
+            }
+
+            Ok(ModelMeta {
+                path: path.to_path_buf(),
+                variant,
+                input_h,
+                input_w,
+                patch,
+                fov_h_deg,
+                fov_v_deg,
+                epe,
+                epe_bins,
+                epe_dim,
+                epe_table,
+                epe_table_dims,
+                inputs,
+                outputs,
+                metadata,
+                model_id: h.finish(),
+            })
+        }
+
+        /// The equirect geometry the model was trained on.
+        pub fn equirect_spec(&self) -> EquirectSpec {
+            EquirectSpec {
+                width_px: self.input_w,
+                height_px: self.input_h,
+                fov_h_deg: self.fov_h_deg,
+                fov_v_deg: self.fov_v_deg,
+            }
+        }
+
+        /// Token grid and bins for the EPE (bins 0 unless `epe = sphere`).
+        pub fn epe_spec(&self) -> EpeSpec {
+            EpeSpec { equirect: self.equirect_spec(), patch_px: self.patch, bins: self.epe_bins }
+        }
+
+        /// Number of tokens `T`.
+        pub fn tokens(&self) -> usize {
+            (self.input_h / self.patch) as usize * (self.input_w / self.patch) as usize
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        fn fixture(name: &str) -> PathBuf {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures").join(name)
+        }
+
+        fn proto() -> pb::ModelProto {
+            tract_onnx::onnx().proto_model_for_path(fixture("tiny_sphere.onnx")).unwrap()
+        }
+
+        fn set(p: &mut pb::ModelProto, key: &str, value: Option<&str>) {
+            p.metadata_props.retain(|e| e.key != key);
+            if let Some(v) = value {
+                p.metadata_props.push(pb::StringStringEntryProto { key: key.into(), value: v.into() });
+            }
+        }
+
+        fn err(p: &pb::ModelProto) -> String {
+            ModelMeta::from_proto(p, Path::new("m.onnx")).unwrap_err().to_string()
+        }
+
+        #[test]
+        fn reads_the_fixture() {
+            let m = ModelMeta::from_proto(&proto(), Path::new("m.onnx")).unwrap();
+            assert_eq!((m.input_h, m.input_w, m.patch, m.epe_bins, m.epe_dim), (32, 32, 8, 4, 8));
+            assert_eq!(m.epe, EpeKind::Sphere);
+            assert_eq!(m.epe_table_dims, vec![64, 8]);
+            assert_eq!(m.tokens(), 16);
+            assert_eq!(m.variant, "tiny-sphere");
+            // Model id changes with any metadata value or table value.
+            let mut p = proto();
+            set(&mut p, "fish2mesh.variant", Some("other"));
+            let m2 = ModelMeta::from_proto(&p, Path::new("m.onnx")).unwrap();
+            assert_ne!(m.model_id, m2.model_id);
+        }
+
+        #[test]
+        fn errors_name_the_file_and_key() {
+            let mut p = proto();
+            set(&mut p, "fish2mesh.patch", None);
+            let e = err(&p);
+            assert!(e.contains("m.onnx") && e.contains("fish2mesh.patch"), "{e}");
+            let mut p = proto();
+            set(&mut p, "fish2mesh.patch", Some("5"));
+            assert!(err(&p).contains("dividing 32 and 32"), "{}", err(&p));
+            let mut p = proto();
+            set(&mut p, "fish2mesh.epe", Some("cube"));
+            assert!(err(&p).contains("`sphere`, `learned2d` or `none`"));
+            let mut p = proto();
+            set(&mut p, "fish2mesh.format", Some("2"));
+            assert!(err(&p).contains("fish2mesh.format"));
+            let mut p = proto();
+            set(&mut p, "fish2mesh.epe_bins", Some("5"));
+            let e = err(&p);
+            assert!(e.contains("fish2mesh.epe_table") && e.contains("[125, 8]"), "{e}");
+            let mut p = proto();
+            p.graph.as_mut().unwrap().initializer.retain(|t| t.name != EPE_TABLE);
+            assert!(err(&p).contains("missing initializer `fish2mesh.epe_table`"));
+            let mut p = proto();
+            p.graph.as_mut().unwrap().input.retain(|i| i.name != "epe");
+            let e = err(&p);
+            assert!(e.contains("input `epe`") && e.contains("[1, 16, 8]"), "{e}");
+            let mut p = proto();
+            set(&mut p, "fish2mesh.input_hw", Some("32,40"));
+            let e = err(&p);
+            assert!(e.contains("input `image`") && e.contains("[1, 3, 32, 40]"), "{e}");
+            let e = ModelMeta::from_onnx(fixture("missing.onnx")).unwrap_err().to_string();
+            assert!(e.contains("missing.onnx"), "{e}");
+        }
+    }
+}

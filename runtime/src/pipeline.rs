@@ -1,0 +1,360 @@
+//! The end-to-end path: one fisheye frame in, one [`Pose`] out.
+//!
+//! Contract:
+//! - Built once ([`Pipeline::new`], or [`PipelineBuilder`] from files) from a tract
+//!   [`Engine`], the remap table of the lens (from flash, a table file, or built at start
+//!   for a calibration that has none), the EPE tensor (from its table, or gathered at start
+//!   from the model's learned table), the compact [`JointDecoder`] and the [`Calibration`].
+//!   Tables are checked against the calibration fingerprint and the model id they were
+//!   made for; a mismatch refuses to build, saying which.
+//! - Per frame ([`Pipeline::process`]): remap + normalise straight into the engine's input
+//!   tensor -> one tract run -> decode (6D -> rotations, SMPL joints in the camera frame,
+//!   the head frame through the mount extrinsics, 2D joints through the lens) into a
+//!   caller-owned [`Pose`], with per-stage timings. The project's own stages allocate
+//!   nothing (`tests/tests/pipeline_alloc.rs` counts); tract allocates its intermediate
+//!   tensors inside `run`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use glam::{Affine3A, Mat3, Vec2, Vec3};
+
+use crate::epe::{EpeIndex, EpeSpec};
+use crate::frame::FrameLayout;
+use crate::infer::{Engine, EngineError, Shapes, N_PARAMS};
+use crate::lens::Calibration;
+use crate::model::meta::{EpeKind, ModelMeta};
+use crate::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper};
+use crate::smpl::rotation::{mat3_to_axis_angle, rot6d_to_mat3};
+use crate::smpl::{JointDecoder, NUM_BETAS, NUM_JOINTS};
+use crate::table::{Table, TableFile, TableKind};
+
+/// Remap entries owned by the pipeline: copied from a table file at start, built for a
+/// calibration, or borrowed from flash (`include_bytes!`).
+pub enum RemapEntries {
+    Owned(Vec<RemapEntry>),
+    Static(&'static [RemapEntry]),
+}
+
+impl AsRef<[RemapEntry]> for RemapEntries {
+    fn as_ref(&self) -> &[RemapEntry] {
+        match self {
+            RemapEntries::Owned(v) => v,
+            RemapEntries::Static(s) => s,
+        }
+    }
+}
+
+/// Wall time of each stage of one frame, microseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Frame decode (MJPEG) + remap + normalise into the input tensor.
+    pub remap_us: f32,
+    /// The tract run.
+    pub infer_us: f32,
+    /// 6D -> rotations, joints, head frame, 2D projection.
+    pub decode_us: f32,
+}
+
+impl StageTimes {
+    pub fn total_us(&self) -> f32 {
+        self.remap_us + self.infer_us + self.decode_us
+    }
+}
+
+/// One frame's result. The caller owns it and reuses it across frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pose {
+    pub seq: u32,
+    pub ts_capture_ns: u64,
+    /// 24 SMPL joints, camera frame (OpenCV: x right, y down, z forward), metres.
+    pub joints_in_cam_m: [Vec3; NUM_JOINTS],
+    /// The same joints in the head frame, through the calibration's mount extrinsics.
+    pub joints_in_head_m: [Vec3; NUM_JOINTS],
+    /// The joints projected through the lens, fisheye pixels; NaN where the lens does not
+    /// map the joint (behind the camera or past its field of view).
+    pub joints_2d_px: [Vec2; NUM_JOINTS],
+    /// Joint rotations relative to their parents; entry 0 the global orientation in the
+    /// camera frame.
+    pub rotations: [Mat3; NUM_JOINTS],
+    pub betas: [f32; NUM_BETAS],
+    /// Root translation in the camera frame, metres.
+    pub cam_t_m: Vec3,
+    /// Fraction of joints whose projection falls inside the image. The model has no
+    /// uncertainty head; this is what the link's confidence field carries.
+    pub in_view_fraction: f32,
+    pub times: StageTimes,
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Pose {
+            seq: 0,
+            ts_capture_ns: 0,
+            joints_in_cam_m: [Vec3::ZERO; NUM_JOINTS],
+            joints_in_head_m: [Vec3::ZERO; NUM_JOINTS],
+            joints_2d_px: [Vec2::NAN; NUM_JOINTS],
+            rotations: [Mat3::IDENTITY; NUM_JOINTS],
+            betas: [0.0; NUM_BETAS],
+            cam_t_m: Vec3::ZERO,
+            in_view_fraction: 0.0,
+            times: StageTimes::default(),
+        }
+    }
+}
+
+impl Pose {
+    /// Axis-angle of each rotation (radians), as SMPL files store poses.
+    pub fn pose_axis_angle(&self) -> [Vec3; NUM_JOINTS] {
+        let mut out = [Vec3::ZERO; NUM_JOINTS];
+        for (o, r) in out.iter_mut().zip(self.rotations.iter()) {
+            *o = mat3_to_axis_angle(*r).unwrap_or(Vec3::NAN);
+        }
+        out
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error("frame {seq}: {source}")]
+    Frame { seq: u32, source: crate::remap::FrameError },
+    #[error("frame {seq}: the model output is not a valid pose: {what}")]
+    Output { seq: u32, what: String },
+    #[error("{path}: {what}")]
+    Setup { path: PathBuf, what: String },
+}
+
+pub struct Pipeline {
+    engine: Engine,
+    remapper: Remapper<RemapEntries>,
+    decoder: JointDecoder,
+    calib: Calibration,
+    head_from_cam: Affine3A,
+    params: [f32; N_PARAMS],
+    frames: [Affine3A; NUM_JOINTS],
+    joints_body_m: [Vec3; NUM_JOINTS],
+}
+
+impl Pipeline {
+    /// Assemble from parts that were already checked against each other.
+    pub fn new(
+        engine: Engine,
+        remapper: Remapper<RemapEntries>,
+        decoder: JointDecoder,
+        calib: Calibration,
+    ) -> Pipeline {
+        let head_from_cam = calib.cam_from_head.head_from_cam();
+        Pipeline {
+            engine,
+            remapper,
+            decoder,
+            calib,
+            head_from_cam,
+            params: [0.0; N_PARAMS],
+            frames: [Affine3A::IDENTITY; NUM_JOINTS],
+            joints_body_m: [Vec3::ZERO; NUM_JOINTS],
+        }
+    }
+
+    pub fn calibration(&self) -> &Calibration {
+        &self.calib
+    }
+
+    pub fn frame_layout(&self) -> &FrameLayout {
+        self.remapper.layout()
+    }
+
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// The raw model output of the last frame.
+    pub fn last_params(&self) -> &[f32; N_PARAMS] {
+        &self.params
+    }
+
+    /// Run one frame. `layout` is what the source says the frame is; it must match the
+    /// layout the pipeline was built for.
+    pub fn process(
+        &mut self,
+        layout: &FrameLayout,
+        payload: &[u8],
+        seq: u32,
+        ts_capture_ns: u64,
+        out: &mut Pose,
+    ) -> Result<(), PipelineError> {
+        let t0 = Instant::now();
+        self.remapper
+            .check_layout(layout)
+            .map_err(|source| PipelineError::Frame { seq, source })?;
+        let input = self.engine.image_mut()?;
+        self.remapper
+            .remap_tensor(payload, input)
+            .map_err(|source| PipelineError::Frame { seq, source })?;
+        let t1 = Instant::now();
+        self.engine.run(&mut self.params)?;
+        let t2 = Instant::now();
+        self.decode(seq, out)?;
+        let t3 = Instant::now();
+        out.seq = seq;
+        out.ts_capture_ns = ts_capture_ns;
+        out.times = StageTimes {
+            remap_us: (t1 - t0).as_secs_f32() * 1e6,
+            infer_us: (t2 - t1).as_secs_f32() * 1e6,
+            decode_us: (t3 - t2).as_secs_f32() * 1e6,
+        };
+        Ok(())
+    }
+
+    /// Decode `self.params` into `out` (no allocation).
+    fn decode(&mut self, seq: u32, out: &mut Pose) -> Result<(), PipelineError> {
+        let p = &self.params;
+        for (j, r) in out.rotations.iter_mut().enumerate() {
+            let mut six = [0.0f32; 6];
+            six.copy_from_slice(&p[6 * j..6 * j + 6]);
+            *r = rot6d_to_mat3(&six).map_err(|e| PipelineError::Output {
+                seq,
+                what: format!("joint {j} rotation: {e}"),
+            })?;
+        }
+        out.betas.copy_from_slice(&p[144..154]);
+        out.cam_t_m = Vec3::new(p[154], p[155], p[156]);
+        if !out.cam_t_m.is_finite() || out.betas.iter().any(|b| !b.is_finite()) {
+            return Err(PipelineError::Output { seq, what: "non-finite betas or cam_t_m".into() });
+        }
+        self.decoder
+            .decode_joints_and_frames(&out.betas, &out.rotations, &mut self.joints_body_m, &mut self.frames)
+            .map_err(|e| PipelineError::Output { seq, what: e.to_string() })?;
+        let (w, h) = (self.calib.width_px as f32, self.calib.height_px as f32);
+        let mut in_view = 0u32;
+        for j in 0..NUM_JOINTS {
+            let in_cam = self.joints_body_m[j] + out.cam_t_m;
+            out.joints_in_cam_m[j] = in_cam;
+            out.joints_in_head_m[j] = self.head_from_cam.transform_point3(in_cam);
+            let px = self.calib.lens.project(in_cam).unwrap_or(Vec2::NAN);
+            if px.x >= 0.0 && px.y >= 0.0 && px.x < w && px.y < h {
+                in_view += 1;
+            }
+            out.joints_2d_px[j] = px;
+        }
+        out.in_view_fraction = in_view as f32 / NUM_JOINTS as f32;
+        Ok(())
+    }
+}
+
+/// Where the pipeline's parts come from.
+pub struct PipelineBuilder {
+    pub model: PathBuf,
+    pub calibration: Calibration,
+    /// Name of the calibration's file, for messages.
+    pub calibration_name: String,
+    pub decoder: JointDecoder,
+    /// A directory with `remap.f2mt` and `epe.f2mt` made by `f2m tables` for this lens
+    /// and model; `None` builds them at start.
+    pub tables_dir: Option<PathBuf>,
+}
+
+/// What the builder did, for the caller to report.
+#[derive(Debug, Clone)]
+pub struct BuildReport {
+    pub meta_variant: String,
+    pub input_hw: (u32, u32),
+    pub tables_from: String,
+    pub load_ms: f64,
+}
+
+impl PipelineBuilder {
+    pub fn build(self, layout: FrameLayout) -> Result<(Pipeline, BuildReport), PipelineError> {
+        let t0 = Instant::now();
+        let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
+        let meta = ModelMeta::from_onnx(&self.model).map_err(|e| setup(&self.model, e.to_string()))?;
+        let spec = EquirectSpec {
+            width_px: meta.input_w,
+            height_px: meta.input_h,
+            fov_h_deg: meta.fov_h_deg,
+            fov_v_deg: meta.fov_v_deg,
+        };
+        let epe_spec = EpeSpec { equirect: spec, patch_px: meta.patch, bins: meta.epe_bins };
+        let tokens = ((meta.input_h / meta.patch) * (meta.input_w / meta.patch)) as usize;
+        let dim = meta.epe_dim as usize;
+        let fingerprint = self.calibration.fingerprint();
+
+        let (entries, epe, tables_from) = match &self.tables_dir {
+            Some(dir) => {
+                let rp = dir.join("remap.f2mt");
+                let rf = TableFile::open(&rp).map_err(|e| setup(&rp, e.to_string()))?;
+                let rt = rf.table();
+                check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(&rp, e))?;
+                let entries = rt.as_remap_entries().map_err(|e| setup(&rp, e.to_string()))?.to_vec();
+                let epe = if meta.epe == EpeKind::None {
+                    None
+                } else {
+                    let ep = dir.join("epe.f2mt");
+                    let ef = TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?;
+                    let et = ef.table();
+                    if et.kind() != TableKind::EPE {
+                        return Err(setup(&ep, format!("kind: expected {}, found {}", TableKind::EPE, et.kind())));
+                    }
+                    et.expect_model(meta.model_id).map_err(|e| setup(&ep, e.to_string()))?;
+                    let v = crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| setup(&ep, e.to_string()))?;
+                    Some(v.to_vec())
+                };
+                (entries, epe, format!("{}", dir.display()))
+            }
+            None => {
+                let table = RemapTable::build(&self.calibration, &spec)
+                    .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+                let entries = table.entries().to_vec();
+                let epe = match meta.epe {
+                    EpeKind::None => None,
+                    EpeKind::Learned2d => Some(meta.epe_table.clone()),
+                    EpeKind::Sphere => {
+                        let index = EpeIndex::build(&epe_spec).map_err(|e| setup(&self.model, e.to_string()))?;
+                        Some(index.gather(&meta.epe_table, dim).map_err(|e| setup(&self.model, e.to_string()))?)
+                    }
+                };
+                (entries, epe, "built at start".to_string())
+            }
+        };
+        let table = RemapTable::new(
+            self.calibration.width_px,
+            self.calibration.height_px,
+            meta.input_w,
+            meta.input_h,
+            RemapEntries::Owned(entries),
+        )
+        .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+        let remapper = Remapper::new(table, layout)
+            .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+        let shapes = Shapes {
+            input_h: meta.input_h as usize,
+            input_w: meta.input_w as usize,
+            epe: epe.as_ref().map(|_| (tokens, dim)),
+        };
+        let mut engine = Engine::load(&self.model, shapes)?;
+        if let Some(e) = &epe {
+            engine.set_epe(e)?;
+        }
+        let report = BuildReport {
+            meta_variant: meta.variant.clone(),
+            input_hw: (meta.input_h, meta.input_w),
+            tables_from,
+            load_ms: t0.elapsed().as_secs_f64() * 1e3,
+        };
+        Ok((Pipeline::new(engine, remapper, self.decoder, self.calibration), report))
+    }
+}
+
+fn check_table(t: &Table<'_>, kind: TableKind, calibration: u64, model: u64) -> Result<(), String> {
+    if t.kind() != kind {
+        return Err(format!("kind: expected {}, found {}", kind, t.kind()));
+    }
+    t.expect_calibration(calibration).map_err(|e| e.to_string())?;
+    // Remap tables depend on the lens only; a model id of 0 means "any model".
+    if t.header().model != 0 {
+        t.expect_model(model).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,9 @@
+//! One module per `f2m` subcommand.
+pub mod info;
+pub mod synth;
+pub mod smpl;
+pub mod receive;
+pub mod recording;
+pub mod tables;
+pub mod equirect;
+pub mod replay;

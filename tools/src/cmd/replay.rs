@@ -1,0 +1,248 @@
+//! `f2m replay <recording>`: run recorded frames through the device pipeline.
+//!
+//! One JSON line per frame (`--out`), skeleton overlays (`--overlay`: prediction in
+//! green, ground truth in red when the recording has it), a per-frame summary and the
+//! latency on stdout, MPJPE / PA-MPJPE at the end when there is ground truth. Corrupt
+//! frames are skipped, counted and reported; the run goes on.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use f2m_runtime::metrics::{mpjpe, pa_mpjpe};
+use f2m_runtime::pipeline::Pose;
+use f2m_runtime::recording::{to_rgb8, Reader};
+use glam::Vec3;
+use hdrhistogram::Histogram;
+use serde_json::json;
+
+use crate::draw::{Canvas, SMPL_PARENTS};
+use crate::session;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The recording (`.f2mrec`).
+    pub recording: PathBuf,
+    /// Model (ONNX or tract NNEF); default: the shipped edge model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
+    #[arg(long)]
+    pub body: Option<PathBuf>,
+    /// Directory with `remap.f2mt` and `epe.f2mt` for this recording's lens; default: the
+    /// shipped tables when they were made for its lens, otherwise built at start.
+    #[arg(long)]
+    pub tables: Option<PathBuf>,
+    /// Write one JSON line per frame here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write PNG overlays (fisheye frame + skeletons) into this directory.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub frames: Option<u32>,
+    /// No per-frame lines on stdout (the summary is still printed).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn v3(v: &[Vec3]) -> Vec<[f32; 3]> {
+    v.iter().map(|p| p.to_array()).collect()
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let t_start = Instant::now();
+    let mut reader = Reader::open(&a.recording)
+        .with_context(|| format!("opening the recording {}", a.recording.display()))?;
+    let n_total = reader.frame_count();
+    if n_total == 0 {
+        bail!("{}: the recording holds no complete frame", a.recording.display());
+    }
+    if let Some(tail) = reader.report().truncated_tail.as_ref() {
+        eprintln!("warning: {}: {tail}", a.recording.display());
+    }
+    let calib = session::recording_calibration(reader.calibration_toml(), &a.recording)?;
+    let first = reader
+        .read_meta(0)
+        .with_context(|| format!("{}: reading frame 0", a.recording.display()))?;
+    let layout = first.layout;
+    let model = a.model.clone().unwrap_or_else(session::default_model);
+    let body = a.body.clone().unwrap_or_else(session::default_body);
+    let built = session::build_pipeline(
+        &model,
+        &body,
+        a.tables.as_deref(),
+        calib,
+        &format!("{} (stored calibration)", a.recording.display()),
+        layout,
+    )?;
+    let mut pipeline = built.pipeline;
+    let report = built.report;
+    println!(
+        "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",
+        model.display(),
+        report.meta_variant,
+        report.input_hw.1,
+        report.input_hw.0,
+        report.tables_from,
+        report.load_ms
+    );
+
+    let mut out = match &a.out {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    if let Some(d) = &a.overlay {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+
+    let n = a.frames.map_or(n_total, |f| f.min(n_total));
+    let bar = indicatif::ProgressBar::new(n as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut hist: [Histogram<u64>; 4] = [
+        Histogram::new_with_bounds(1, 60_000_000, 3)?,
+        Histogram::new_with_bounds(1, 60_000_000, 3)?,
+        Histogram::new_with_bounds(1, 60_000_000, 3)?,
+        Histogram::new_with_bounds(1, 60_000_000, 3)?,
+    ];
+    let mut buf = Vec::new();
+    let mut rgb = vec![0u8; layout.rgb8_len()];
+    let mut pose = Pose::default();
+    let (mut corrupt, mut failed, mut done) = (0u32, 0u32, 0u32);
+    let mut first_pose_ms = None;
+    let (mut sum_mpjpe, mut sum_pa, mut n_gt) = (0.0f64, 0.0f64, 0u32);
+
+    for i in 0..n {
+        bar.inc(1);
+        let frame = match reader.read_frame(i, &mut buf) {
+            Ok(f) => f,
+            Err(e) if e.is_corrupt_frame() => {
+                corrupt += 1;
+                bar.println(format!("frame {i}: skipped: {e}"));
+                continue;
+            }
+            Err(e) => return Err(e).with_context(|| format!("{}: frame {i}", a.recording.display())),
+        };
+        let meta = frame.meta;
+        if let Err(e) = pipeline.process(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, &mut pose) {
+            failed += 1;
+            bar.println(format!("frame {i}: skipped: {e}"));
+            continue;
+        }
+        done += 1;
+        first_pose_ms.get_or_insert(t_start.elapsed().as_secs_f64() * 1e3);
+        let t = pose.times;
+        for (h, v) in hist.iter_mut().zip([t.remap_us, t.infer_us, t.decode_us, t.total_us()]) {
+            h.saturating_record(v.max(1.0) as u64);
+        }
+        let gt_joints: Option<Vec<Vec3>> = frame
+            .ground_truth
+            .map(|g| g.joints_in_cam_m.iter().map(|j| Vec3::from_array(*j)).collect());
+        let mut err_line = String::new();
+        if let Some(gt) = &gt_joints {
+            let e = mpjpe(&pose.joints_in_cam_m, gt);
+            let pa = pa_mpjpe(&pose.joints_in_cam_m, gt);
+            sum_mpjpe += e;
+            sum_pa += pa;
+            n_gt += 1;
+            err_line = format!("  mpjpe {:5.1} mm  pa-mpjpe {:5.1} mm", e * 1e3, pa * 1e3);
+        }
+        if !a.quiet {
+            let head = pose.joints_in_cam_m[15];
+            let lw = pose.joints_in_cam_m[20];
+            let rw = pose.joints_in_cam_m[21];
+            bar.println(format!(
+                "seq {:5}  pelvis ({:+.2} {:+.2} {:+.2}) m  head z {:+.2}  wrists L ({:+.2} {:+.2} {:+.2}) R ({:+.2} {:+.2} {:+.2})  remap {:6.0} us  infer {:7.0} us  decode {:4.0} us{}",
+                pose.seq,
+                pose.joints_in_cam_m[0].x, pose.joints_in_cam_m[0].y, pose.joints_in_cam_m[0].z,
+                head.z, lw.x, lw.y, lw.z, rw.x, rw.y, rw.z,
+                t.remap_us, t.infer_us, t.decode_us, err_line
+            ));
+        }
+        if let Some(w) = out.as_mut() {
+            let aa = pose.pose_axis_angle();
+            let j2d: Vec<[f32; 2]> = pose.joints_2d_px.iter().map(|p| p.to_array()).collect();
+            let line = json!({
+                "seq": pose.seq,
+                "ts_capture_ns": pose.ts_capture_ns,
+                "joints_in_cam_m": v3(&pose.joints_in_cam_m),
+                "joints_in_head_m": v3(&pose.joints_in_head_m),
+                "joints_2d_px": j2d.iter().map(|p| p.iter().map(|&v| if v.is_finite() { json!(v) } else { json!(null) }).collect::<Vec<_>>()).collect::<Vec<_>>(),
+                "betas": pose.betas,
+                "pose_axis_angle": v3(&aa),
+                "cam_t_m": pose.cam_t_m.to_array(),
+                "in_view_fraction": pose.in_view_fraction,
+                "latency_us": {"remap": t.remap_us, "infer": t.infer_us, "decode": t.decode_us, "total": t.total_us()},
+            });
+            writeln!(w, "{line}")?;
+        }
+        if let Some(dir) = &a.overlay {
+            to_rgb8(&meta.layout, frame.payload, &mut rgb)
+                .with_context(|| format!("frame {i}: converting to RGB"))?;
+            let (w, h) = (meta.layout.width_px as usize, meta.layout.height_px as usize);
+            let r = (w.min(h) as f32 / 160.0).max(1.0);
+            let mut canvas = Canvas { width: w, height: h, data: &mut rgb };
+            if let Some(g) = frame.ground_truth {
+                canvas.skeleton(&g.joints_2d_px, g.in_image | g.visible, &SMPL_PARENTS, [220, 40, 40], [255, 90, 90], r);
+            }
+            let mut px = [[f32::NAN; 2]; 24];
+            let mut mask = 0u32;
+            for (j, p) in pose.joints_2d_px.iter().enumerate() {
+                px[j] = p.to_array();
+                if p.is_finite() {
+                    mask |= 1 << j;
+                }
+            }
+            canvas.skeleton(&px, mask, &SMPL_PARENTS, [40, 220, 60], [150, 255, 150], r);
+            let path = dir.join(format!("frame_{i:05}.png"));
+            image::save_buffer(&path, &rgb, w as u32, h as u32, image::ColorType::Rgb8)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+    }
+    bar.finish_and_clear();
+    if let Some(mut w) = out {
+        w.flush()?;
+    }
+
+    println!(
+        "{done} frames replayed, {corrupt} corrupt skipped, {failed} failed, of {n} in {}",
+        a.recording.display()
+    );
+    if let Some(ms) = first_pose_ms {
+        println!("cold start to first pose: {ms:.0} ms");
+    }
+    if done > 0 {
+        println!("latency (us)      p50      p90      p99      max");
+        for (name, h) in ["remap", "infer", "decode", "total"].iter().zip(hist.iter()) {
+            println!(
+                "  {:<8} {:>9} {:>8} {:>8} {:>8}",
+                name,
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.9),
+                h.value_at_quantile(0.99),
+                h.max()
+            );
+        }
+    }
+    if n_gt > 0 {
+        println!(
+            "accuracy over {n_gt} frames with ground truth: MPJPE {:.1} mm, PA-MPJPE {:.1} mm",
+            sum_mpjpe / n_gt as f64 * 1e3,
+            sum_pa / n_gt as f64 * 1e3
+        );
+    }
+    if let Some(d) = &a.overlay {
+        println!("overlays: {}", d.display());
+    }
+    if done == 0 {
+        bail!("no frame of {} could be processed", a.recording.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,267 @@
+//! `f2m synth`: render a synthetic egocentric fisheye recording with ground truth.
+//!
+//! The open body model posed by the daily-activity prior, seen by a head-mounted
+//! downward-looking fisheye through any lens of the lens module, in a random room; every
+//! frame carries its SMPL parameters in the camera frame, the 3D and 2D joints and the
+//! mount. Equal arguments give byte-identical files. See `docs/synth.md`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use f2m_runtime::lens::{file::parse_toml, Calibration, Lens};
+use f2m_runtime::recording::{FrameLayout, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions};
+use f2m_runtime::smpl::{npz::Npz, BodyModel};
+
+use crate::draw;
+use crate::synth::appearance::Split;
+use crate::synth::camera::OutFormat;
+use crate::synth::generator::{Config, Generator};
+use crate::synth::camera::default_calibration_toml;
+
+/// Version of the generator's output for a given set of arguments; bumped whenever the
+/// same arguments would produce different bytes.
+pub const SYNTH_VERSION: u32 = 1;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// The recording to write (`.f2mrec`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of frames.
+    #[arg(long, default_value_t = 300)]
+    pub frames: u32,
+    /// Seed of motion, scene, light and noise (subjects depend on split and index only).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Calibration file (TOML, OpenCV YAML or OCamCalib); default `calib/default.toml`,
+    /// or a 190-degree equidistant lens built in when that file is absent.
+    #[arg(long)]
+    pub lens: Option<PathBuf>,
+    /// Image size `WxH`; only for the default lens (its focal length scales with it).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// Which population the subjects come from.
+    #[arg(long, value_enum, default_value_t = Split::Train)]
+    pub split: Split,
+    /// Number of subjects (one clip each); default one per 90 frames.
+    #[arg(long)]
+    pub subjects: Option<u32>,
+    /// Index of the first subject within the split's population.
+    #[arg(long, default_value_t = 0)]
+    pub first_subject: u32,
+    /// Pixel format of the frames.
+    #[arg(long, value_enum, default_value_t = OutFormat::Rgb24)]
+    pub format: OutFormat,
+    /// Frame rate of the clips (timestamps and motion).
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f32,
+    /// SMPL-layout body model.
+    #[arg(long)]
+    pub body: Option<PathBuf>,
+    /// Also write a 4 x 4 contact sheet (PNG) of 16 frames with the ground-truth skeleton.
+    #[arg(long)]
+    pub contact_sheet: Option<PathBuf>,
+    /// No summary line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH (e.g. 256x256), found {s:?}"))?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("width in {s:?}: expected a positive integer"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("height in {s:?}: expected a positive integer"))?;
+    if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
+        return Err(format!("size {s:?}: expected 16 to 4096 pixels per side"));
+    }
+    Ok((w, h))
+}
+
+/// The workspace folder this binary was built from (for default paths).
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// `rel` in the current directory if it exists there, else in the workspace.
+fn default_path(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        here
+    } else {
+        workspace_root().join(rel)
+    }
+}
+
+/// The calibration and the text recorded in the header.
+fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
+    if let Some(path) = &a.lens {
+        let calib = Calibration::load(path).with_context(|| format!("loading the lens calibration {}", path.display()))?;
+        if let Some((w, h)) = a.size {
+            if (w, h) != (calib.width_px, calib.height_px) {
+                bail!(
+                    "--size {w}x{h}: {} is calibrated for {}x{} (width_px/height_px); --size only applies to the default lens",
+                    path.display(),
+                    calib.width_px,
+                    calib.height_px
+                );
+            }
+        }
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        return Ok((calib, text));
+    }
+    let default = default_path("calib/default.toml");
+    if default.exists() {
+        let text = std::fs::read_to_string(&default).with_context(|| format!("reading {}", default.display()))?;
+        let calib = parse_toml(&text, &default.display().to_string(), default.parent())
+            .with_context(|| format!("loading the default lens {}", default.display()))?;
+        match a.size {
+            None => return Ok((calib, text)),
+            Some((w, h)) if (w, h) == (calib.width_px, calib.height_px) => return Ok((calib, text)),
+            Some((w, h)) => {
+                let Lens::Equidistant(l) = &calib.lens else {
+                    bail!("--size: the default lens {} is not equidistant, so it cannot be rescaled; pass --lens", default.display())
+                };
+                // Same angles per pixel scale in both axes (the smaller ratio), centre kept
+                // at the same relative position.
+                let (sx, sy) = (f64::from(w) / f64::from(calib.width_px), f64::from(h) / f64::from(calib.height_px));
+                let rows = calib.cam_from_head.rotation.transpose().to_cols_array_2d();
+                let t = calib.cam_from_head.translation_m;
+                let text = format!(
+                    "# {} rescaled by f2m synth --size {w}x{h}.\nformat = 1\nwidth_px = {w}\nheight_px = {h}\n\n[lens]\nmodel = \"equidistant\"\nf_px = {:.9}\ncx_px = {:.9}\ncy_px = {:.9}\nfov_deg = {:.9}\n\n[mount]\nrotation = [{:?}, {:?}, {:?}]\ntranslation_m = [{:?}, {:?}, {:?}]\n",
+                    default.display(),
+                    l.f_px * sx.min(sy),
+                    l.cx_px * sx,
+                    l.cy_px * sy,
+                    2.0 * calib.lens.max_theta_rad().to_degrees(),
+                    rows[0], rows[1], rows[2], t.x, t.y, t.z
+                );
+                let scaled = parse_toml(&text, "<rescaled default lens>", None).context("rescaling the default lens")?;
+                return Ok((scaled, text));
+            }
+        }
+    }
+    let (w, h) = a.size.unwrap_or((256, 256));
+    let text = default_calibration_toml(w, h);
+    let calib = parse_toml(&text, "<built-in lens>", None).context("building the built-in lens")?;
+    Ok((calib, text))
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if a.frames == 0 {
+        bail!("--frames: expected at least 1 frame");
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) {
+        bail!("--fps: expected a frame rate in (0, 1000], found {}", a.fps);
+    }
+    let subjects = a.subjects.unwrap_or_else(|| a.frames.div_ceil(90)).max(1);
+    let body_path = a.body.clone().unwrap_or_else(|| default_path("models/body/open_body.npz"));
+    let body = BodyModel::load(&body_path).with_context(|| format!("loading the body model {}", body_path.display()))?;
+    let weights = Npz::open(&body_path)
+        .and_then(|mut z| z.f64("weights"))
+        .with_context(|| format!("reading `weights` from {}", body_path.display()))?;
+    let (calib, calib_text) = calibration(&a)?;
+    let cfg = Config {
+        frames: a.frames,
+        seed: a.seed,
+        split: a.split,
+        subjects,
+        first_subject: a.first_subject,
+        fps: a.fps,
+        format: a.format,
+    };
+    let mut gen = Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
+    let (w, h) = (gen.width(), gen.height());
+
+    let header = Header::new(calib_text)
+        .with_meta("producer", format!("f2m synth {} (synth v{SYNTH_VERSION})", env!("CARGO_PKG_VERSION")))
+        .with_meta("synth_version", SYNTH_VERSION.to_string())
+        .with_meta("synth_seed", a.seed.to_string())
+        .with_meta("split", a.split.name())
+        .with_meta("subjects", subjects.to_string())
+        .with_meta("first_subject", a.first_subject.to_string())
+        .with_meta("fps", format!("{}", a.fps))
+        .with_meta("body_model", body_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default())
+        .with_meta("body_vertices", body.num_vertices().to_string());
+    let mut writer = Writer::create(&a.out, &header, WriterOptions { sync: SyncPolicy::OnClose, write_index: true })
+        .with_context(|| format!("creating {}", a.out.display()))?;
+    let pixel_format = match a.format {
+        OutFormat::Rgb24 => PixelFormat::Rgb24,
+        OutFormat::Yuyv => PixelFormat::Yuyv,
+        OutFormat::Grey => PixelFormat::Grey,
+    };
+    let layout = FrameLayout {
+        pixel_format,
+        width_px: w as u32,
+        height_px: h as u32,
+        stride_bytes: (w * a.format.bytes_per_pixel()) as u32,
+    };
+
+    // Contact sheet: 16 frames spread evenly over the run.
+    let sheet_pick: Vec<u32> = (0..16u32).map(|i| ((2 * i + 1) as u64 * u64::from(a.frames) / 32) as u32).collect();
+    let mut sheet = a.contact_sheet.as_ref().map(|_| vec![0u8; 4 * w * 4 * h * 3]);
+    let mut sheet_tile = vec![0u8; w * h * 3];
+
+    let start = Instant::now();
+    let mut global = 0u32;
+    for k in 0..subjects {
+        let (_, n) = gen.clip_range(k);
+        if n == 0 {
+            continue;
+        }
+        gen.start_clip(k, n)?;
+        for f in 0..n {
+            gen.render(f)?;
+            let ts_capture_ns = (f64::from(global) * 1e9 / f64::from(a.fps)).round() as u64;
+            writer
+                .write_frame(&NewFrame {
+                    v4l2_sequence: global,
+                    ts_capture_ns,
+                    layout,
+                    payload: gen.payload(),
+                    ground_truth: Some(gen.ground_truth()),
+                })
+                .with_context(|| format!("writing frame {global}"))?;
+            if let Some(sheet) = sheet.as_mut() {
+                if let Some(slot) = sheet_pick.iter().position(|&p| p == global) {
+                    sheet_tile.copy_from_slice(gen.rgb8());
+                    let gt = gen.ground_truth();
+                    let mut c = draw::Canvas { width: w, height: h, data: &mut sheet_tile };
+                    let r = (w.min(h) as f32 / 160.0).max(0.6);
+                    let left: u32 = [1u32, 4, 7, 10, 13, 16, 18, 20, 22].iter().map(|j| 1 << j).sum();
+                    c.skeleton(&gt.joints_2d_px, gt.in_image, &draw::SMPL_PARENTS, [255, 230, 40], [255, 60, 40], r);
+                    c.skeleton(&gt.joints_2d_px, gt.in_image & left, &draw::SMPL_PARENTS, [40, 220, 255], [40, 120, 255], r);
+                    let (tx, ty) = (slot % 4, slot / 4);
+                    for y in 0..h {
+                        let dst = ((ty * h + y) * 4 * w + tx * w) * 3;
+                        sheet[dst..dst + w * 3].copy_from_slice(&sheet_tile[y * w * 3..(y + 1) * w * 3]);
+                    }
+                }
+            }
+            global += 1;
+        }
+    }
+    let render_s = start.elapsed().as_secs_f64();
+    let report = writer.finish().with_context(|| format!("finishing {}", a.out.display()))?;
+    if let (Some(path), Some(sheet)) = (&a.contact_sheet, sheet) {
+        image::RgbImage::from_raw((4 * w) as u32, (4 * h) as u32, sheet)
+            .context("contact sheet buffer")?
+            .save(path)
+            .with_context(|| format!("writing the contact sheet {}", path.display()))?;
+    }
+    if !a.quiet {
+        eprintln!(
+            "f2m synth: {} frames ({}x{} {}) of {} {} subjects in {:.2} s ({:.0} frames/s) -> {} ({} bytes)",
+            report.frames,
+            w,
+            h,
+            a.format.name(),
+            subjects,
+            a.split.name(),
+            render_s,
+            f64::from(report.frames) / render_s.max(1e-9),
+            a.out.display(),
+            report.file_len
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,62 @@
+//! `f2m`: the desktop command-line tool of the Fish2Mesh edge runtime.
+//!
+//! One binary, one subcommand per job. Each subcommand lives in `cmd/<name>.rs` with its
+//! own `Args` and `run`. Errors are reported once, here, with their whole cause chain,
+//! and mapped to exit code 1 (clap uses 2 for usage errors).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+mod session;
+mod draw;
+mod synth;
+
+#[derive(Parser)]
+#[command(name = "f2m", version, about = "Fish2Mesh edge runtime: desktop tools")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Print the build: version, enabled features, CPU features tract can use.
+    Info(cmd::info::Args),
+    /// Render a synthetic egocentric fisheye recording with SMPL ground truth.
+    Synth(cmd::synth::Args),
+    /// Pose an SMPL-layout body model from JSON, or write the joint decoder's flash blob.
+    Smpl(cmd::smpl::Args),
+    /// Receive the joints link (UDP, or a file of serial COBS frames) and report drops, corruption and latency.
+    Receive(cmd::receive::Args),
+    /// Inspect, export and import `.f2mrec` recordings.
+    Recording(cmd::recording::Args),
+    /// Build the remap and EPE tables for a calibration and a model.
+    Tables(cmd::tables::Args),
+    /// Remap a fisheye image to the model's equirect view (PNG).
+    Equirect(cmd::equirect::Args),
+    /// Run a recording through the device pipeline: poses, overlays, latency, accuracy.
+    Replay(cmd::replay::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.cmd {
+        Cmd::Info(a) => cmd::info::run(a),
+        Cmd::Synth(a) => cmd::synth::run(a),
+        Cmd::Smpl(a) => cmd::smpl::run(a),
+        Cmd::Receive(a) => cmd::receive::run(a),
+        Cmd::Recording(a) => cmd::recording::run(a),
+        Cmd::Tables(a) => cmd::tables::run(a),
+        Cmd::Equirect(a) => cmd::equirect::run(a),
+        Cmd::Replay(a) => cmd::replay::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,95 @@
+//! What `replay`, `profile` and `eval` share: the shipped defaults, and building a
+//! pipeline for a recording (its own lens calibration, the shipped tables when they were
+//! made for that lens, otherwise tables built at start).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use f2m_runtime::frame::FrameLayout;
+use f2m_runtime::lens::{self, Calibration};
+use f2m_runtime::pipeline::{BuildReport, Pipeline, PipelineBuilder};
+use f2m_runtime::smpl::{BodyModel, JointDecoder};
+use f2m_runtime::table::TableFile;
+
+/// A shipped file: relative to the current directory when it is there (a checkout),
+/// else relative to this workspace's source tree.
+pub fn shipped(rel: &str) -> PathBuf {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        return here;
+    }
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(rel);
+    if src.exists() {
+        src
+    } else {
+        here
+    }
+}
+
+/// The shipped model: the quantised edge graph, else its f32 form.
+pub fn default_model() -> PathBuf {
+    for m in ["models/edge/edge_int8.onnx", "models/edge/edge_f32.onnx"] {
+        let p = shipped(m);
+        if p.exists() {
+            return p;
+        }
+    }
+    shipped("models/edge/edge_int8.onnx")
+}
+
+pub fn default_body() -> PathBuf {
+    shipped("models/body/open_body.npz")
+}
+
+pub fn default_tables() -> PathBuf {
+    shipped("models/edge/tables")
+}
+
+/// Parse a recording's stored calibration.
+pub fn recording_calibration(text: &str, recording: &Path) -> Result<Calibration> {
+    let name = format!("{} (stored calibration)", recording.display());
+    lens::file::parse_toml(text, &name, None).with_context(|| format!("{name}: cannot parse"))
+}
+
+pub fn load_decoder(body: &Path) -> Result<JointDecoder> {
+    let model = BodyModel::load(body).with_context(|| format!("loading the body model {}", body.display()))?;
+    Ok(JointDecoder::from_body(&model))
+}
+
+/// Use `tables` only when its remap table was made for this calibration.
+fn tables_for(tables: &Path, calib: &Calibration) -> Option<PathBuf> {
+    let f = TableFile::open(tables.join("remap.f2mt")).ok()?;
+    (f.header().calibration == calib.fingerprint()).then(|| tables.to_path_buf())
+}
+
+pub struct Built {
+    pub pipeline: Pipeline,
+    pub report: BuildReport,
+}
+
+/// Build the pipeline for frames of `layout` seen through `calib`.
+pub fn build_pipeline(
+    model: &Path,
+    body: &Path,
+    tables: Option<&Path>,
+    calib: Calibration,
+    calib_name: &str,
+    layout: FrameLayout,
+) -> Result<Built> {
+    let decoder = load_decoder(body)?;
+    let tables_dir = match tables {
+        Some(t) => Some(t.to_path_buf()),
+        None => tables_for(&default_tables(), &calib),
+    };
+    let builder = PipelineBuilder {
+        model: model.to_path_buf(),
+        calibration: calib,
+        calibration_name: calib_name.to_string(),
+        decoder,
+        tables_dir,
+    };
+    let (pipeline, report) = builder
+        .build(layout)
+        .with_context(|| format!("building the pipeline for model {}", model.display()))?;
+    Ok(Built { pipeline, report })
+}

@@ -1,0 +1,390 @@
+//! The frame generator: subjects, clips, posing, skinning, rendering, ground truth.
+//!
+//! Contract:
+//! - A run of `frames` frames over `subjects` subjects is cut into one contiguous clip
+//!   per subject (subject `k` gets frames `k*N/K .. (k+1)*N/K`), so a subject's frames
+//!   form a smooth sequence at `fps`. Subject `k` of a run is the population member
+//!   `first_subject + k` of the split (see [`super::appearance`]).
+//! - Everything random comes from streams derived from `(seed, split, subject)`; the
+//!   output depends on nothing else (no threads, no hash maps, no clocks), so equal
+//!   arguments give byte-identical recordings.
+//! - Per frame, in this order: the pose prior gives the world pose; the joint decoder's
+//!   forward kinematics give the head frame; the mount gives `cam_from_model =
+//!   (model_from_head * head_from_cam)^-1`; the ground truth is re-expressed in the
+//!   camera frame (`R_0^cam = R_cam_from_model R_0`, `transl = J_0^cam - J_0^rest`, so
+//!   `SMPL(betas, pose) + transl = joints_in_cam`); the body is skinned once, straight
+//!   into the camera frame; the floor is put under the lowest vertex; the body is
+//!   rasterised, the scene ray cast behind (and, for the table and held object, in front
+//!   of) it, and the sensor exposes the result.
+//! - No allocation per frame: every buffer lives in the [`Generator`] (per clip: the
+//!   path pre-roll of the scene).
+
+use f2m_runtime::lens::Calibration;
+use f2m_runtime::recording::{gt_flags, GroundTruth};
+use f2m_runtime::smpl::{BodyModel, HEAD_JOINT, NUM_JOINTS};
+use glam::{Affine3A, Mat3, Vec2, Vec3};
+
+use super::appearance::{albedo, Split, Subject};
+use super::camera::{convert, ExactLens, FastLens, OutFormat, Sensor};
+use super::pose::{euler_to_mat3, j, mat3_to_axis_angle, Activity, Clip};
+use super::raster::{draw_mesh, Canvas, DrawStats, Light, MeshScratch, RasterParams};
+use super::rng::{derive, Pcg32};
+use super::scene::{Blob, FrameView, Rays, Scene};
+
+/// Why the generator failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("body model: {0} vertices but the skinning weights list {1} (expected the same count)")]
+    Weights(usize, usize),
+    #[error("skinning subject {subject}: {source}")]
+    Skin { subject: u32, source: f2m_runtime::smpl::SkinError },
+    #[error("decoding joints of subject {subject}: {source}")]
+    Decode { subject: u32, source: f2m_runtime::smpl::DecodeError },
+    #[error("image size {width}x{height}: expected both at least 16 and an even width for YUYV")]
+    Size { width: usize, height: usize },
+}
+
+/// What to generate.
+#[derive(Clone, Debug)]
+pub struct Config {
+    pub frames: u32,
+    pub seed: u64,
+    pub split: Split,
+    pub subjects: u32,
+    pub first_subject: u32,
+    pub fps: f32,
+    pub format: OutFormat,
+}
+
+/// Per-frame facts besides the image and ground truth.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameInfo {
+    pub subject: u32,
+    pub frame_in_clip: u32,
+    pub activity: Activity,
+    pub stats: DrawStats,
+}
+
+struct ClipState {
+    subject: Subject,
+    clip: Clip,
+    scene: Scene,
+    sensor: Sensor,
+    to_light_in_world: Vec3,
+    diffuse: f32,
+    ambient: f32,
+    /// The hand holding the scene's object (SMPL joint 22 or 23).
+    held_hand: usize,
+    rest_joints_m: [Vec3; NUM_JOINTS],
+    seed: u64,
+}
+
+/// The renderer and its buffers for one body model, lens and image size.
+pub struct Generator<'a> {
+    body: &'a BodyModel,
+    calib: &'a Calibration,
+    cfg: Config,
+    width: usize,
+    height: usize,
+    fast: FastLens,
+    rays: Rays,
+    theta2: Vec<f32>,
+    canvas: Canvas,
+    scratch: MeshScratch,
+    params: RasterParams,
+    faces: Vec<[u32; 3]>,
+    dominant: Vec<u8>,
+    verts: Vec<Vec3>,
+    albedo: Vec<[f32; 3]>,
+    box_masks: Vec<u32>,
+    rgb8: Vec<u8>,
+    out: Vec<u8>,
+    path: Vec<[f32; 2]>,
+    state: Option<ClipState>,
+    last_gt: GroundTruth,
+}
+
+impl<'a> Generator<'a> {
+    /// `weights` are the body model's skinning weights, `(V, 24)` row-major (they pick
+    /// each vertex's body part for clothing).
+    pub fn new(body: &'a BodyModel, weights: &[f64], calib: &'a Calibration, cfg: Config) -> Result<Self, SynthError> {
+        let (width, height) = (calib.width_px as usize, calib.height_px as usize);
+        if width < 16 || height < 16 || (cfg.format == OutFormat::Yuyv && width % 2 != 0) {
+            return Err(SynthError::Size { width, height });
+        }
+        let nv = body.num_vertices();
+        if weights.len() != nv * NUM_JOINTS {
+            return Err(SynthError::Weights(nv, weights.len() / NUM_JOINTS));
+        }
+        let dominant: Vec<u8> = weights
+            .chunks_exact(NUM_JOINTS)
+            .map(|w| {
+                let mut best = 0;
+                for (k, &x) in w.iter().enumerate() {
+                    if x > w[best] {
+                        best = k;
+                    }
+                }
+                best as u8
+            })
+            .collect();
+        // Outward counter-clockwise winding is what the rasteriser culls with: check the
+        // rest mesh's signed volume and flip the faces if the model winds the other way.
+        let tv = body.template_m();
+        let vol: f64 = body
+            .faces()
+            .iter()
+            .map(|f| {
+                let (a, b, c) = (tv[f[0] as usize], tv[f[1] as usize], tv[f[2] as usize]);
+                f64::from(a.dot(b.cross(c)))
+            })
+            .sum();
+        let faces: Vec<[u32; 3]> =
+            body.faces().iter().map(|f| if vol >= 0.0 { *f } else { [f[0], f[2], f[1]] }).collect();
+
+        let rays = Rays::new(&ExactLens(&calib.lens), width, height);
+        let max_theta = calib.lens.max_theta_rad() as f32;
+        let theta2 = rays
+            .dirs
+            .iter()
+            .map(|r| {
+                let t = r.z.clamp(-1.0, 1.0).acos() / max_theta;
+                t * t
+            })
+            .collect();
+        let bpp = cfg.format.bytes_per_pixel();
+        Ok(Self {
+            body,
+            calib,
+            width,
+            height,
+            fast: FastLens::new(&calib.lens),
+            rays,
+            theta2,
+            canvas: Canvas::new(width, height),
+            scratch: MeshScratch::new(nv),
+            params: RasterParams { near_m: 0.03, max_extent_px: (width.max(height) / 3) as f32 },
+            faces,
+            dominant,
+            verts: vec![Vec3::ZERO; nv],
+            albedo: vec![[0.0; 3]; nv],
+            box_masks: Vec::new(),
+            rgb8: vec![0; width * height * 3],
+            out: vec![0; width * height * bpp],
+            path: Vec::new(),
+            state: None,
+            last_gt: GroundTruth::default(),
+            cfg,
+        })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// First frame and frame count of run-local subject `k`.
+    pub fn clip_range(&self, k: u32) -> (u32, u32) {
+        let (n, kk) = (u64::from(self.cfg.frames), u64::from(self.cfg.subjects.max(1)));
+        let start = (u64::from(k) * n / kk) as u32;
+        let end = ((u64::from(k) + 1) * n / kk) as u32;
+        (start, end - start)
+    }
+
+    /// Start the clip of run-local subject `k` (`frames` frames long).
+    pub fn start_clip(&mut self, k: u32, frames: u32) -> Result<(), SynthError> {
+        let index = self.cfg.first_subject + k;
+        let subject = Subject::new(self.cfg.split, index);
+        let seed = derive(self.cfg.seed, 0x5EED_0000 + self.cfg.split.code(), u64::from(index));
+        let clip = Clip::new(Pcg32::new(derive(seed, 1, 0)));
+
+        // Pre-roll the motion for the walked path, so the room fits around it.
+        let mut pre = Clip::new(Pcg32::new(derive(seed, 1, 0)));
+        self.path.clear();
+        let mut heading0 = 0.0;
+        for f in 0..frames.max(1) {
+            let s = pre.sample(f as f32 / self.cfg.fps);
+            if f == 0 {
+                heading0 = s.heading_rad;
+            }
+            self.path.push(s.path_xz_m);
+        }
+        let scene = Scene::draw(&mut Pcg32::new(derive(seed, 2, 0)), &self.path, heading0);
+        let mut lrng = Pcg32::new(derive(seed, 3, 0));
+        let sensor = Sensor::draw(&mut lrng);
+        let elevation = lrng.range(25.0f32, 85.0).to_radians();
+        let azimuth = lrng.range(0.0, core::f32::consts::TAU);
+        let to_light_in_world =
+            Vec3::new(elevation.cos() * azimuth.cos(), elevation.sin(), elevation.cos() * azimuth.sin());
+        let diffuse = lrng.range(0.45, 0.85);
+        let ambient = lrng.range(0.3, 0.55);
+        let held_hand = if lrng.chance(0.5) { j::L_HAND } else { j::R_HAND };
+
+        // The subject's rest mesh, for clothing.
+        let rot = [Mat3::IDENTITY; NUM_JOINTS];
+        let mut rest_joints_m = [Vec3::ZERO; NUM_JOINTS];
+        self.body
+            .skin(&subject.betas, &rot, Vec3::ZERO, &mut self.verts, &mut rest_joints_m)
+            .map_err(|source| SynthError::Skin { subject: subject.id, source })?;
+        let salt = (subject.identity_seed >> 32) as u32;
+        for ((a, &p), &d) in self.albedo.iter_mut().zip(self.verts.iter()).zip(self.dominant.iter()) {
+            let region = subject.region(usize::from(d), p, &rest_joints_m);
+            *a = albedo(subject.material(region), p, salt ^ region as u32);
+        }
+        self.state = Some(ClipState {
+            subject,
+            clip,
+            scene,
+            sensor,
+            to_light_in_world,
+            diffuse,
+            ambient,
+            held_hand,
+            rest_joints_m,
+            seed,
+        });
+        Ok(())
+    }
+
+    /// The subject of the current clip.
+    pub fn subject(&self) -> Option<&Subject> {
+        self.state.as_ref().map(|s| &s.subject)
+    }
+
+    /// Render frame `frame_in_clip` of the current clip (frames in order). Returns the
+    /// payload in the configured format; the ground truth is in [`Self::ground_truth`],
+    /// the exposed RGB8 image in [`Self::rgb8`].
+    pub fn render(&mut self, frame_in_clip: u32) -> Result<FrameInfo, SynthError> {
+        let Some(st) = self.state.as_mut() else {
+            return Ok(FrameInfo { subject: 0, frame_in_clip, activity: Activity::Stand, stats: DrawStats::default() });
+        };
+        let subject_id = st.subject.id;
+        let t_s = frame_in_clip as f32 / self.cfg.fps;
+        let sample = st.clip.sample(t_s);
+
+        // World-aligned body pose (model frame: world axes, root at the rest pelvis).
+        let mut rot = [Mat3::IDENTITY; NUM_JOINTS];
+        for (r, e) in rot.iter_mut().zip(sample.angles.iter()) {
+            *r = euler_to_mat3(*e);
+        }
+        rot[0] = Mat3::from_rotation_y(sample.heading_rad) * rot[0];
+        let decoder = self.body.joint_decoder();
+        let mut joints_model = [Vec3::ZERO; NUM_JOINTS];
+        let mut frames_model = [Affine3A::IDENTITY; NUM_JOINTS];
+        decoder
+            .decode_joints_and_frames(&st.subject.betas, &rot, &mut joints_model, &mut frames_model)
+            .map_err(|source| SynthError::Decode { subject: subject_id, source })?;
+
+        // The camera: cam_from_model from the posed head frame and the mount.
+        let head_from_cam = st.subject.mount.head_from_cam();
+        let model_from_cam = frames_model[HEAD_JOINT] * head_from_cam;
+        let cam_from_model = model_from_cam.inverse();
+        let r_cm = Mat3::from(cam_from_model.matrix3);
+
+        // Ground-truth parameters in the camera frame.
+        let mut rot_cam = rot;
+        rot_cam[0] = r_cm * rot[0];
+        let j0_cam = cam_from_model.transform_point3(joints_model[0]);
+        let transl_cam = j0_cam - st.rest_joints_m[0];
+        let mut joints_cam = [Vec3::ZERO; NUM_JOINTS];
+        self.body
+            .skin(&st.subject.betas, &rot_cam, transl_cam, &mut self.verts, &mut joints_cam)
+            .map_err(|source| SynthError::Skin { subject: subject_id, source })?;
+
+        // The floor under the lowest vertex; the world is the model frame shifted.
+        let up_cam = r_cm * Vec3::Y;
+        let h_min = self.verts.iter().fold(f32::INFINITY, |m, v| m.min(up_cam.dot(*v)));
+        let floor_model_y = h_min + model_from_cam.translation.y;
+        let offset = Vec3::new(
+            sample.path_xz_m[0] - joints_model[0].x,
+            -floor_model_y,
+            sample.path_xz_m[1] - joints_model[0].z,
+        );
+        let world_from_model = Affine3A::from_translation(offset);
+        let cam_from_world = cam_from_model * world_from_model.inverse();
+
+        // Contact shadows under the pelvis and the feet.
+        let ground = |p: Vec3| Vec2::new(p.x + offset.x, p.z + offset.z);
+        let height = |p: Vec3| (p.y + offset.y).max(0.0);
+        let blobs = [
+            Blob { xz_m: ground(joints_model[j::PELVIS]), radius_m: 0.28, strength: 0.3 },
+            Blob { xz_m: ground(joints_model[j::L_FOOT]), radius_m: 0.09, strength: 0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp() },
+            Blob { xz_m: ground(joints_model[j::R_FOOT]), radius_m: 0.09, strength: 0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp() },
+        ];
+        // The held object: in the hand's frame, out along the hand and under the palm.
+        let held_from_world = st.scene.held.map(|(size, _)| {
+            let side = if st.held_hand == j::L_HAND { 1.0 } else { -1.0 };
+            let local = Affine3A::from_translation(Vec3::new(side * 0.04, -0.5 * size.y - 0.015, 0.0));
+            (world_from_model * frames_model[st.held_hand] * local).inverse()
+        });
+
+        // Draw: body first, then the scene where it is nearer.
+        let light = Light { to_light_in_cam: r_cm * st.to_light_in_world, diffuse: st.diffuse, ambient: st.ambient };
+        self.canvas.clear();
+        let stats = draw_mesh(&mut self.canvas, &self.fast, &self.params, &self.verts, &self.albedo, &self.faces, &light, &mut self.scratch);
+        let view = FrameView {
+            cam_from_world,
+            to_light_in_world: st.to_light_in_world,
+            diffuse: st.diffuse,
+            ambient: st.ambient,
+            blobs: &blobs,
+            held_from_world,
+        };
+        st.scene.render(&self.rays, &view, &mut self.canvas, &mut self.box_masks);
+        let mut nrng = Pcg32::new(derive(st.seed, 4, u64::from(frame_in_clip)));
+        st.sensor.expose(&self.canvas.rgb, &self.rays, &self.theta2, &mut nrng, &mut self.rgb8);
+        convert(&self.rgb8, self.width, self.cfg.format, &mut self.out);
+
+        // Ground truth.
+        let mut gt = GroundTruth { flags: gt_flags::MOUNT_KNOWN, subject_id, betas: st.subject.betas, ..GroundTruth::default() };
+        for (i, r) in rot_cam.iter().enumerate() {
+            gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).to_array();
+        }
+        gt.transl_m = transl_cam.to_array();
+        let mut in_image = 0u32;
+        for (i, jc) in joints_cam.iter().enumerate() {
+            gt.joints_in_cam_m[i] = jc.to_array();
+            match self.calib.lens.project(*jc) {
+                Some(px) => {
+                    gt.joints_2d_px[i] = px.to_array();
+                    if px.x >= 0.0 && px.y >= 0.0 && px.x < self.width as f32 && px.y < self.height as f32 {
+                        in_image |= 1 << i;
+                    }
+                }
+                None => gt.joints_2d_px[i] = [f32::NAN; 2],
+            }
+        }
+        gt.in_image = in_image;
+        gt.visible = in_image;
+        let cfh = st.subject.mount.cam_from_head();
+        let m = Mat3::from(cfh.matrix3);
+        for (r, row) in gt.cam_from_head.iter_mut().enumerate() {
+            let rr = m.row(r);
+            *row = [rr.x, rr.y, rr.z, cfh.translation[r]];
+        }
+        self.last_gt = gt;
+        Ok(FrameInfo { subject: subject_id, frame_in_clip, activity: sample.activity, stats })
+    }
+
+    /// The last frame's payload in the configured format.
+    pub fn payload(&self) -> &[u8] {
+        &self.out
+    }
+    /// The last frame's exposed RGB8 image.
+    pub fn rgb8(&self) -> &[u8] {
+        &self.rgb8
+    }
+    /// The last frame's ground truth.
+    pub fn ground_truth(&self) -> &GroundTruth {
+        &self.last_gt
+    }
+    /// The last frame's posed vertices in the camera frame.
+    pub fn vertices_in_cam_m(&self) -> &[Vec3] {
+        &self.verts
+    }
+}

@@ -1,0 +1,22 @@
+//! `f2m synth`: a synthetic egocentric fisheye renderer with exact ground truth.
+//!
+//! Layers, bottom up:
+//! - [`rng`]: the portable PRNG and keyed stream derivation (determinism).
+//! - [`pose`]: the daily-activity pose prior (clips, smooth in time, joint limits).
+//! - [`appearance`]: subjects (shape, mount, clothing), derived from (split, index).
+//! - [`mount`]: the head-mounted camera's pose relative to the SMPL head joint.
+//! - [`raster`]: the z-buffered triangle rasteriser through a nonlinear lens.
+//! - [`scene`]: the room, clutter, a table and a held object, ray cast per pixel.
+//! - [`camera`]: the renderer's fast lens path and the sensor (noise, formats).
+//! - [`generator`]: ties them together frame by frame and fills the ground truth.
+//!
+//! Documented ranges and conventions: `docs/synth.md`.
+
+pub mod appearance;
+pub mod camera;
+pub mod generator;
+pub mod mount;
+pub mod pose;
+pub mod raster;
+pub mod rng;
+pub mod scene;

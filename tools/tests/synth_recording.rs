@@ -1,0 +1,146 @@
+//! `f2m synth` end to end: determinism and ground-truth consistency of the recording.
+//!
+//! Runs the built binary, reads the recording back with the runtime's reader, and checks
+//! every frame against independent computations: the joint decoder applied to the
+//! stored SMPL parameters, the lens (from the header's calibration text) applied to the
+//! stored 3D joints, and the stored mount against the decoder's head frame.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use f2m_runtime::lens::file::parse_toml;
+use f2m_runtime::recording::{gt_flags, to_rgb8, Reader};
+use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
+use f2m_runtime::smpl::{BodyModel, HEAD_JOINT};
+use glam::{Affine3A, Mat3, Vec3};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("f2m_synth_test_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn synth(out: &Path, extra: &[&str]) {
+    let status = Command::new(env!("CARGO_BIN_EXE_f2m"))
+        .current_dir(root())
+        .args(["synth", "--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .status()
+        .unwrap();
+    assert!(status.success(), "f2m synth {extra:?} failed: {status}");
+}
+
+#[test]
+fn same_seed_gives_identical_bytes_and_other_seeds_differ() {
+    let args = ["--frames", "12", "--subjects", "3", "--seed", "7", "--size", "96x96"];
+    let (a, b, c) = (tmp("det_a.f2mrec"), tmp("det_b.f2mrec"), tmp("det_c.f2mrec"));
+    synth(&a, &args);
+    synth(&b, &args);
+    synth(&c, &["--frames", "12", "--subjects", "3", "--seed", "8", "--size", "96x96"]);
+    let (ba, bb, bc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+    assert!(ba.len() > 12 * 96 * 96 * 3);
+    assert!(ba == bb, "two runs with the same arguments differ");
+    assert!(ba != bc, "a different seed gave the same recording");
+}
+
+#[test]
+fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
+    let out = tmp("gt.f2mrec");
+    synth(&out, &["--frames", "60", "--subjects", "4", "--seed", "3", "--size", "128x128", "--split", "val"]);
+    let body = BodyModel::load(&root().join("models/body/open_body.npz")).unwrap();
+    let decoder = body.joint_decoder();
+    let mut rec = Reader::open(&out).unwrap();
+    assert_eq!(rec.frame_count(), 60);
+    let calib = parse_toml(rec.calibration_toml(), "header", None).unwrap();
+    assert_eq!((calib.width_px, calib.height_px), (128, 128));
+    assert_eq!(rec.header().meta("split"), Some("val"));
+    let mut buf = Vec::new();
+    let mut rgb = vec![0u8; 128 * 128 * 3];
+    let (mut worst_3d_m, mut worst_2d_px, mut worst_head) = (0.0f32, 0.0f32, 0.0f32);
+    let mut in_image_joints = 0u32;
+    let mut subjects = Vec::new();
+    let mut last_ts = None;
+    for i in 0..rec.frame_count() {
+        let f = rec.read_frame(i, &mut buf).unwrap();
+        let gt = f.ground_truth.expect("every synthetic frame has ground truth");
+        assert_eq!(f.meta.layout.width_px, 128);
+        to_rgb8(&f.meta.layout, f.payload, &mut rgb).unwrap();
+        // Not a blank frame: the body and the room are there.
+        let mean = rgb.iter().map(|&v| f64::from(v)).sum::<f64>() / rgb.len() as f64;
+        assert!(mean > 15.0, "frame {i} is nearly black ({mean})");
+        if let Some(t) = last_ts {
+            assert!(f.meta.ts_capture_ns > t);
+        }
+        last_ts = Some(f.meta.ts_capture_ns);
+        assert!(gt.subject_id >= 1_000_000 && gt.subject_id < 2_000_000, "val subjects are 1_000_000 + index");
+        if !subjects.contains(&gt.subject_id) {
+            subjects.push(gt.subject_id);
+        }
+        assert!(gt.flags & gt_flags::MOUNT_KNOWN != 0);
+
+        // 3D: the decoder applied to the stored parameters.
+        let mut rot = [Mat3::IDENTITY; 24];
+        for (r, aa) in rot.iter_mut().zip(gt.pose_axis_angle.iter()) {
+            *r = axis_angle_to_mat3(Vec3::from_array(*aa)).unwrap();
+        }
+        let mut joints = [Vec3::ZERO; 24];
+        let mut frames = [Affine3A::IDENTITY; 24];
+        decoder.decode_joints_and_frames(&gt.betas, &rot, &mut joints, &mut frames).unwrap();
+        let transl = Vec3::from_array(gt.transl_m);
+        for (j, stored) in joints.iter().zip(gt.joints_in_cam_m.iter()) {
+            worst_3d_m = worst_3d_m.max((*j + transl - Vec3::from_array(*stored)).length());
+        }
+        // 2D: the recording's own lens applied to the stored 3D joints.
+        for (k, (p3, p2)) in gt.joints_in_cam_m.iter().zip(gt.joints_2d_px.iter()).enumerate() {
+            match calib.lens.project(Vec3::from_array(*p3)) {
+                Some(px) => {
+                    worst_2d_px = worst_2d_px.max((px - glam::Vec2::from_array(*p2)).length());
+                    let inside = px.x >= 0.0 && px.y >= 0.0 && px.x < 128.0 && px.y < 128.0;
+                    assert_eq!(gt.in_image & (1 << k) != 0, inside, "frame {i} joint {k}");
+                }
+                None => {
+                    assert!(p2[0].is_nan() && gt.in_image & (1 << k) == 0, "frame {i} joint {k}");
+                }
+            }
+        }
+        in_image_joints += gt.in_image.count_ones();
+        // Mount: the stored cam_from_head is the decoder's head frame in the camera frame.
+        let head_in_cam = Affine3A::from_translation(transl) * frames[HEAD_JOINT];
+        let c = gt.cam_from_head;
+        let stored = Affine3A::from_mat3_translation(
+            Mat3::from_cols_array_2d(&[[c[0][0], c[1][0], c[2][0]], [c[0][1], c[1][1], c[2][1]], [c[0][2], c[1][2], c[2][2]]]),
+            Vec3::new(c[0][3], c[1][3], c[2][3]),
+        );
+        for p in [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z] {
+            worst_head = worst_head.max((head_in_cam.transform_point3(p) - stored.transform_point3(p)).length());
+        }
+        // The camera looks down at the body: the pelvis is in front of the lens.
+        assert!(gt.joints_in_cam_m[0][2] > 0.0, "frame {i}: pelvis behind the camera");
+    }
+    assert!(worst_3d_m < 1e-4, "decoder vs stored joints: {worst_3d_m} m");
+    assert!(worst_2d_px < 1e-3, "lens vs stored 2D joints: {worst_2d_px} px");
+    assert!(worst_head < 1e-4, "mount vs decoded head frame: {worst_head} m");
+    assert_eq!(subjects.len(), 4);
+    // Most joints are in view of a downward fisheye.
+    assert!(in_image_joints > 60 * 24 / 2, "only {in_image_joints} joints in the image");
+}
+
+#[test]
+fn grey_and_yuyv_frames_decode() {
+    for (fmt, bpp) in [("grey", 1usize), ("yuyv", 2)] {
+        let out = tmp(&format!("fmt_{fmt}.f2mrec"));
+        synth(&out, &["--frames", "2", "--size", "64x48", "--format", fmt]);
+        let mut rec = Reader::open(&out).unwrap();
+        let mut buf = Vec::new();
+        let f = rec.read_frame(1, &mut buf).unwrap();
+        assert_eq!(f.payload.len(), 64 * 48 * bpp);
+        let mut rgb = vec![0u8; 64 * 48 * 3];
+        to_rgb8(&f.meta.layout, f.payload, &mut rgb).unwrap();
+        assert!(rgb.iter().any(|&v| v > 40));
+    }
+}
