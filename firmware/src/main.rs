@@ -1,10 +1,425 @@
-//! fish2meshd: the headset daemon. Being written (issue 7).
-#![allow(dead_code)]
+//! fish2meshd: the headset daemon.
+//!
+//! ```text
+//! fish2meshd --source <v4l:/dev/videoN | recording:<path>>
+//!            --link <udp:<host>:<port> | serial:<path>[@baud]>
+//!            [--config <file.toml>] [--frames N] [...]
+//! ```
+//!
+//! Two threads: capture (the source, publishing into a latest-frame-wins handoff) and
+//! inference (taking the newest frame, running the pipeline, emitting a pose packet).
+//! Latency stays bounded when inference is slower than the camera: stale frames are
+//! dropped and counted. A camera that disappears is reopened with exponential backoff
+//! while the link keeps sending status and heartbeat packets. SIGTERM / SIGINT stop both
+//! threads; every packet already handed to the link is flushed before exit.
 
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU8, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use f2m_runtime::frame::PixelFormat;
+use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::link::{Heartbeat, Message, Pose as PosePacket, Status, TrackingState};
+use f2m_runtime::pipeline::Pose;
+use glam::Quat;
+
+mod config;
 mod gpio;
 mod handoff;
+mod link;
+mod source;
 
-fn main() -> std::process::ExitCode {
-    eprintln!("fish2meshd: the daemon is not built yet (issue 7)");
-    std::process::ExitCode::from(2)
+use config::Config;
+use handoff::FrameInfo;
+use link::{Link, LinkSpec};
+use source::{CameraRequest, FrameSource, RecordingSource, SourceEvent, SourceSpec, V4lSource};
+
+#[derive(Parser, Debug)]
+#[command(name = "fish2meshd", version, about = "Fish2Mesh headset daemon: fisheye frames in, SMPL joints out")]
+struct Cli {
+    /// `v4l:/dev/videoN` or `recording:<path>`.
+    #[arg(long)]
+    source: Option<SourceSpec>,
+    /// `udp:<host>:<port>` or `serial:<path>[@baud]`.
+    #[arg(long)]
+    link: Option<LinkSpec>,
+    /// TOML configuration; flags given here override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Stop cleanly after this many poses.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Model (ONNX or tract NNEF).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Lens calibration of the camera (TOML / OpenCV YAML / OCamCalib). For a recording
+    /// source the recording's own calibration is used.
+    #[arg(long)]
+    calib: Option<PathBuf>,
+    /// SMPL-layout body model (`.npz`).
+    #[arg(long)]
+    body: Option<PathBuf>,
+    /// Directory standing for the tables flash partition (`remap.f2mt`, `epe.f2mt`).
+    #[arg(long)]
+    tables: Option<PathBuf>,
+    /// Camera pixel format: yuyv, grey, mjpeg, rgb24.
+    #[arg(long)]
+    format: Option<String>,
+    /// Camera frame rate.
+    #[arg(long)]
+    fps: Option<u32>,
+    /// Replay a recording as fast as possible instead of at its recorded pace.
+    #[arg(long)]
+    no_pace: bool,
+    /// Loop a recording source forever (soak tests; stop with --frames or SIGTERM).
+    #[arg(long = "loop")]
+    looping: bool,
+    /// Artificial extra inference time per frame, ms (to test scheduling under load).
+    #[arg(long)]
+    slow_ms: Option<u64>,
+    /// Print one line per pose on stderr.
+    #[arg(long, short)]
+    verbose: bool,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_sig: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn install_signal_handlers() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGTERM, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+        libc::signal(libc::SIGINT, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+    }
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fish2meshd: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Shared between the threads: what the status LED and status packets show.
+struct Shared {
+    state: AtomicU8,
+    reopens: AtomicU32,
+    corrupt: AtomicU32,
+    gaps: AtomicU32,
+    captured: AtomicU32,
+    source_done: AtomicBool,
+}
+
+fn state_of(v: u8) -> TrackingState {
+    TrackingState::from_u8(v).unwrap_or(TrackingState::Error)
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let cfg = Config::load(cli.config.as_deref())?.with_cli(&cli)?;
+    install_signal_handlers();
+    let t_start = Instant::now();
+
+    // Source first: a recording carries its own calibration.
+    let mut recorded_calib = None;
+    let mut source: Box<dyn FrameSource> = match &cfg.source {
+        SourceSpec::Recording { path } => {
+            let s = RecordingSource::open(path.clone(), cfg.pace, cli.looping)
+                .map_err(anyhow::Error::msg)
+                .context("opening the recording source")?;
+            recorded_calib = Some(s.calibration_toml().to_string());
+            Box::new(s)
+        }
+        SourceSpec::V4l { device } => {
+            let pixel_format = PixelFormat::from_name(&cfg.camera.format).with_context(|| {
+                format!("camera.format `{}`: expected yuyv, grey, mjpeg or rgb24", cfg.camera.format)
+            })?;
+            let req = CameraRequest {
+                pixel_format,
+                width_px: cfg.camera.width_px,
+                height_px: cfg.camera.height_px,
+                fps: cfg.camera.fps,
+                buffers: cfg.camera.buffers,
+                timeout: Duration::from_millis(cfg.camera.timeout_ms),
+            };
+            // A camera that is not there yet at start is waited for, like one that goes.
+            let mut backoff = Duration::from_millis(100);
+            loop {
+                match V4lSource::open(device.clone(), req) {
+                    Ok(s) => break Box::new(s),
+                    Err(e) => {
+                        if STOP.load(Ordering::SeqCst) {
+                            bail!("stopped while waiting for the camera: {e}");
+                        }
+                        eprintln!("fish2meshd: {e}; retrying in {backoff:?}");
+                        std::thread::sleep(backoff);
+                        backoff = (backoff * 2).min(Duration::from_secs(2));
+                    }
+                }
+            }
+        }
+    };
+    let layout = source.layout();
+    let (calib, calib_name) = match (&cfg.source, &recorded_calib, &cfg.calib) {
+        (SourceSpec::Recording { path }, Some(text), _) => {
+            let name = format!("{} (stored calibration)", path.display());
+            (f2m_runtime::lens::file::parse_toml(text, &name, None)?, name)
+        }
+        (_, _, p) => (
+            f2m_runtime::lens::file::load(p).with_context(|| format!("loading {}", p.display()))?,
+            p.display().to_string(),
+        ),
+    };
+    let body = f2m_runtime::smpl::BodyModel::load(&cfg.body)
+        .with_context(|| format!("loading the body model {}", cfg.body.display()))?;
+    let decoder = f2m_runtime::smpl::JointDecoder::from_body(&body);
+    drop(body);
+    let builder = f2m_runtime::pipeline::PipelineBuilder {
+        model: cfg.model.clone(),
+        calibration: calib,
+        calibration_name: calib_name,
+        decoder,
+        tables_dir: cfg.tables.clone(),
+    };
+    let (mut pipeline, report) = builder
+        .build(layout)
+        .with_context(|| format!("refusing to start with model {}", cfg.model.display()))?;
+    eprintln!(
+        "fish2meshd: {} -> model {} ({}, {}x{}), tables {}, ready in {:.0} ms",
+        source.describe(),
+        cfg.model.display(),
+        report.meta_variant,
+        report.input_hw.1,
+        report.input_hw.0,
+        report.tables_from,
+        report.load_ms
+    );
+    let mut link = Link::open(&cfg.link).map_err(anyhow::Error::msg).context("opening the link")?;
+
+    let shared = Arc::new(Shared {
+        state: AtomicU8::new(TrackingState::Tracking as u8),
+        reopens: AtomicU32::new(0),
+        corrupt: AtomicU32::new(0),
+        gaps: AtomicU32::new(0),
+        captured: AtomicU32::new(0),
+        source_done: AtomicBool::new(false),
+    });
+    let capacity = match layout.pixel_format {
+        PixelFormat::Mjpeg => layout.rgb8_len().max(1 << 16),
+        _ => usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX),
+    };
+    let (producer, mut consumer) = handoff::channel(capacity);
+
+    // Capture thread.
+    let cap_shared = shared.clone();
+    let capture = std::thread::Builder::new()
+        .name("capture".into())
+        .spawn(move || {
+            let mut backoff = Duration::from_millis(100);
+            while !STOP.load(Ordering::SeqCst) {
+                let mut publish_err = None;
+                let ev = source.next_frame(&mut |f| {
+                    let info = FrameInfo { seq: f.seq, ts_capture_ns: f.ts_capture_ns, source_gap: f.gap };
+                    if let Err(e) = producer.publish(info, f.bytes) {
+                        publish_err = Some(e);
+                    }
+                });
+                let st = source.stats();
+                cap_shared.captured.store(st.frames as u32, Ordering::Relaxed);
+                cap_shared.corrupt.store(st.corrupt as u32, Ordering::Relaxed);
+                cap_shared.gaps.store(st.gaps as u32, Ordering::Relaxed);
+                if let Some(e) = publish_err {
+                    if matches!(e, handoff::PublishError::Closed) {
+                        break;
+                    }
+                    eprintln!("fish2meshd: {e}; frame dropped");
+                }
+                match ev {
+                    SourceEvent::Frame => {
+                        backoff = Duration::from_millis(100);
+                        cap_shared.state.store(TrackingState::Tracking as u8, Ordering::Relaxed);
+                    }
+                    SourceEvent::Dropped | SourceEvent::Timeout => {}
+                    SourceEvent::End => break,
+                    SourceEvent::Lost(why) => {
+                        cap_shared.state.store(TrackingState::NoCamera as u8, Ordering::Relaxed);
+                        eprintln!("fish2meshd: camera lost: {why}");
+                        loop {
+                            if STOP.load(Ordering::SeqCst) {
+                                break;
+                            }
+                            std::thread::sleep(backoff);
+                            match source.reopen() {
+                                Ok(()) => {
+                                    cap_shared.reopens.fetch_add(1, Ordering::Relaxed);
+                                    eprintln!("fish2meshd: camera back: {}", source.describe());
+                                    break;
+                                }
+                                Err(e) => {
+                                    eprintln!("fish2meshd: reopen failed: {e}; retrying in {:?}", backoff * 2);
+                                    backoff = (backoff * 2).min(Duration::from_secs(2));
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            cap_shared.source_done.store(true, Ordering::SeqCst);
+            producer.close();
+            source.stats()
+        })
+        .context("starting the capture thread")?;
+
+    // Inference loop (this thread).
+    let mut pose = Pose::default();
+    let mut emitted = 0u64;
+    let (mut send_failed, mut pipeline_failed) = (0u64, 0u64);
+    let mut last_heartbeat = Instant::now() - Duration::from_secs(10);
+    let mut last_state = TrackingState::Tracking;
+    let mut latencies_us: Vec<u32> = Vec::with_capacity(1 << 16);
+    let mut status_due = true;
+    loop {
+        if STOP.load(Ordering::SeqCst) {
+            break;
+        }
+        if cfg.frames.is_some_and(|n| emitted >= n) {
+            break;
+        }
+        let state = state_of(shared.state.load(Ordering::Relaxed));
+        if state != last_state {
+            status_due = true;
+            last_state = state;
+        }
+        let now = Instant::now();
+        if status_due || now - last_heartbeat >= Duration::from_millis(cfg.heartbeat_ms) {
+            let st = consumer.stats();
+            let hb = Message::Heartbeat(Heartbeat {
+                frames_captured: shared.captured.load(Ordering::Relaxed),
+                frames_dropped: (st.stale_dropped as u32)
+                    .saturating_add(shared.corrupt.load(Ordering::Relaxed))
+                    .saturating_add(shared.gaps.load(Ordering::Relaxed)),
+                uptime_ns: t_start.elapsed().as_nanos() as u64,
+            });
+            let status = Message::Status(Status {
+                state,
+                code: 0,
+                frames_captured: shared.captured.load(Ordering::Relaxed),
+                dropped_stale: st.stale_dropped as u32,
+                dropped_corrupt: shared.corrupt.load(Ordering::Relaxed),
+                camera_reopens: shared.reopens.load(Ordering::Relaxed),
+            });
+            for m in [hb, status] {
+                if link.send(monotonic_now_ns(), &m).is_err() {
+                    send_failed += 1;
+                }
+            }
+            last_heartbeat = now;
+            status_due = false;
+        }
+        let taken = match consumer.take(Duration::from_millis(100)) {
+            Ok(Some(t)) => t,
+            Ok(None) => continue,
+            Err(handoff::Closed) => break,
+        };
+        let info = taken.info;
+        let res = pipeline.process(&layout, taken.bytes, info.seq, info.ts_capture_ns, &mut pose);
+        if let Some(ms) = cfg.slow_ms {
+            std::thread::sleep(Duration::from_millis(ms));
+        }
+        if let Err(e) = res {
+            pipeline_failed += 1;
+            eprintln!("fish2meshd: frame {}: {e}", info.seq);
+            continue;
+        }
+        let packet = pose_packet(&pose, &pipeline);
+        let ts_emit_ns = monotonic_now_ns();
+        match link.send(ts_emit_ns, &Message::Pose(packet)) {
+            Ok(_) => {}
+            Err(e) => {
+                send_failed += 1;
+                if send_failed < 10 {
+                    eprintln!("fish2meshd: link: {e}");
+                }
+            }
+        }
+        let lat_us = (ts_emit_ns.saturating_sub(info.ts_capture_ns) / 1000) as u32;
+        if latencies_us.len() < latencies_us.capacity() {
+            latencies_us.push(lat_us);
+        }
+        emitted += 1;
+        if cli.verbose {
+            eprintln!(
+                "pose seq {} head-frame pelvis ({:+.3} {:+.3} {:+.3}) capture->emit {} us",
+                info.seq,
+                pose.joints_in_head_m[0].x,
+                pose.joints_in_head_m[0].y,
+                pose.joints_in_head_m[0].z,
+                lat_us
+            );
+        }
+    }
+    STOP.store(true, Ordering::SeqCst);
+    consumer.close();
+    let src_stats = capture.join().map_err(|_| anyhow::anyhow!("the capture thread panicked"))?;
+    // Final status, then flush everything handed to the link.
+    let st = consumer.stats();
+    let final_status = Message::Status(Status {
+        state: state_of(shared.state.load(Ordering::Relaxed)),
+        code: 0,
+        frames_captured: src_stats.frames as u32,
+        dropped_stale: st.stale_dropped as u32,
+        dropped_corrupt: src_stats.corrupt as u32,
+        camera_reopens: src_stats.reopens as u32,
+    });
+    if link.send(monotonic_now_ns(), &final_status).is_err() {
+        send_failed += 1;
+    }
+    link.flush().map_err(anyhow::Error::msg).context("flushing the link")?;
+    latencies_us.sort_unstable();
+    let pct = |q: f64| latencies_us.get(((latencies_us.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0);
+    eprintln!(
+        "fish2meshd: {emitted} poses emitted; source: {} frames, {} gaps, {} corrupt, {} reopens; stale dropped {}; pipeline errors {pipeline_failed}; link errors {send_failed}; capture->emit p50 {} us p99 {} us max {} us",
+        src_stats.frames,
+        src_stats.gaps,
+        src_stats.corrupt,
+        src_stats.reopens,
+        st.stale_dropped,
+        pct(0.5),
+        pct(0.99),
+        latencies_us.last().copied().unwrap_or(0)
+    );
+    Ok(())
+}
+
+/// The link packet of a pose: joints in the head frame, rotations as quaternions (the
+/// global orientation moved into the head frame), betas, and the in-view fraction as
+/// confidence.
+fn pose_packet(pose: &Pose, pipeline: &f2m_runtime::pipeline::Pipeline) -> PosePacket {
+    let head_from_cam = pipeline.calibration().cam_from_head.head_from_cam();
+    let mut joints = [[0.0f32; 3]; 24];
+    for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
+        *o = j.to_array();
+    }
+    let mut rotations = [[0.0f32; 4]; 24];
+    for (i, (o, r)) in rotations.iter_mut().zip(pose.rotations.iter()).enumerate() {
+        let r = if i == 0 { glam::Mat3::from(head_from_cam.matrix3) * *r } else { *r };
+        *o = Quat::from_mat3(&r).normalize().to_array();
+    }
+    PosePacket {
+        ts_capture_ns: pose.ts_capture_ns,
+        confidence: pose.in_view_fraction,
+        joints_in_head_m: joints,
+        rotations: Some(rotations),
+        betas: Some(pose.betas),
+    }
 }

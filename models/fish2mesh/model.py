@@ -46,6 +46,11 @@ class Config:
     epe: str = "sphere"  # sphere | learned2d | none
     epe_bins: int = 16
     fov_deg: tuple[float, float] = (180.0, 180.0)
+    # Heads: the final map is average-pooled to head_grid x head_grid cells (0: one global
+    # mean), each cell reduced to head_cell_dim channels, and flattened, so the heads see
+    # where in the view the features are (a global mean alone learned far slower here).
+    head_grid: int = 0
+    head_cell_dim: int = 32
 
     @property
     def tokens_hw(self) -> tuple[int, int]:
@@ -61,14 +66,14 @@ def _edge(**kw) -> Config:
     # Chosen by tract latency on this machine (docs/model.md): 128x128, patch 4, C 32,
     # three stages (2, 2, 6) at 32x32 / 16x16 / 8x8 tokens, window 4 (divides every stage).
     base = dict(variant="edge", input_hw=(128, 128), patch=4, dim=32, depths=(2, 2, 6),
-                heads=(1, 2, 4), window=4, drop_path=0.05, epe="sphere", epe_bins=16)
+                heads=(1, 2, 4), window=4, drop_path=0.05, epe="sphere", epe_bins=16, head_grid=4)
     base.update(kw)
     return Config(**base)
 
 
 VARIANTS: dict[str, Config] = {
     "paper": Config(variant="paper", input_hw=(224, 224), patch=2, dim=48, depths=(2, 2, 6, 2),
-                    heads=(3, 6, 12, 24), window=7, drop_path=0.2, epe="sphere", epe_bins=16),
+                    heads=(3, 6, 12, 24), window=7, drop_path=0.2, epe="sphere", epe_bins=16, head_grid=7),
     "edge": _edge(),
     "edge-no-epe": _edge(variant="edge-no-epe", epe="none"),
     "edge-learned-2d-pe": _edge(variant="edge-learned-2d-pe", epe="learned2d"),
@@ -115,14 +120,14 @@ class WindowAttention(nn.Module):
         self.qkv = nn.Linear(dim, dim * 3)
         self.proj = nn.Linear(dim, dim)
 
-    def forward(self, x, mask):  # x [nWB, N, C], mask [nW, N, N] or None
+    def forward(self, x, mask):  # x [nWB, N, C], mask [nW, heads, N, N] or None
         b, n, c = x.shape
         qkv = self.qkv(x).reshape(b, n, 3, self.heads, c // self.heads).permute(2, 0, 3, 1, 4)
         q, k, v = qkv[0], qkv[1], qkv[2]
         attn = (q * self.scale) @ k.transpose(-2, -1)
-        if mask is not None:
+        if mask is not None:  # [nW, heads, N, N], pre-expanded: a same-shape Add in tract
             nw = mask.shape[0]
-            attn = attn.view(b // nw, nw, self.heads, n, n) + mask.unsqueeze(1).unsqueeze(0)
+            attn = attn.view(b // nw, nw, self.heads, n, n) + mask.unsqueeze(0)
             attn = attn.view(b, self.heads, n, n)
         attn = attn.softmax(dim=-1)
         y = (attn @ v).transpose(1, 2).reshape(b, n, c)
@@ -146,7 +151,9 @@ class SwinBlock(nn.Module):
         self.fc1 = nn.Linear(dim, hidden)
         self.fc2 = nn.Linear(hidden, dim)
         if shift > 0:
-            self.register_buffer("attn_mask", shifted_window_mask(h, w, window, shift), persistent=False)
+            m = shifted_window_mask(h, w, window, shift)
+            m = m.unsqueeze(1).expand(-1, heads, -1, -1).contiguous()
+            self.register_buffer("attn_mask", m, persistent=False)
         else:
             self.attn_mask = None
 
@@ -220,8 +227,17 @@ class Fish2Mesh(nn.Module):
                 res, dim = (res[0] // 2, res[1] // 2), dim * 2
         self.norm = nn.LayerNorm(dim)
         self.feat_dim = dim
+        self.final_hw = res
         hid = 4 * dim // 2
-        self.trunk = nn.Sequential(nn.Linear(dim, hid), nn.GELU())
+        if cfg.head_grid:
+            g = cfg.head_grid
+            if res[0] % g or res[1] % g:
+                raise ValueError(f"head_grid {g} must divide the final map {res}")
+            self.cell = nn.Linear(dim, cfg.head_cell_dim)
+            self.trunk = nn.Sequential(nn.Linear(g * g * cfg.head_cell_dim, hid), nn.GELU())
+        else:
+            self.cell = None
+            self.trunk = nn.Sequential(nn.Linear(dim, hid), nn.GELU())
         # Multi-task heads on the pooled features.
         self.head_orient = nn.Linear(hid, 6)
         self.head_pose = nn.Linear(hid, (N_JOINTS - 1) * 6)
@@ -264,7 +280,14 @@ class Fish2Mesh(nn.Module):
             x = stage(x)
             if i < len(self.merges):
                 x = self.merges[i](x)
-        f = self.trunk(self.norm(x).mean(dim=1))
+        x = self.norm(x)
+        if self.cell is None:
+            f = self.trunk(x.mean(dim=1))
+        else:
+            g = self.cfg.head_grid
+            (h, w), b, c = self.final_hw, x.shape[0], x.shape[2]
+            x = x.view(b, g, h // g, g, w // g, c).mean(dim=(2, 4))  # [B, g, g, C]
+            f = self.trunk(self.cell(x).reshape(b, -1))
         return torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)
 
 

@@ -60,27 +60,66 @@ def calibrate(m: onnx.ModelProto, names: list[str], feeds: list[dict[str, np.nda
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     sess = ort.InferenceSession(mm.SerializeToString(), so, providers=["CPUExecutionProvider"])
     amax = {n: 0.0 for n in names}
+    shapes = {}
     for f in feeds:
         outs = sess.run(names, f)
         for n, v in zip(names, outs):
             amax[n] = max(amax[n], float(np.abs(v).max()))
+            shapes[n] = list(v.shape)
+    calibrate.shapes = shapes  # the observed (fixed) shapes, for the bias columns
     return amax
 
 
-def quantize(m: onnx.ModelProto, form: str, select, amax: dict[str, float], per_channel: bool = False) -> onnx.ModelProto:
+def bias_adds(m: onnx.ModelProto, select) -> dict[int, tuple]:
+    """For each selected MatMul whose only consumer is `Add(bias)` with a 1-D initializer:
+    id(matmul) -> (add node, bias name)."""
+    inits = _inits(m.graph)
+    consumers: dict[str, list] = {}
+    for n in m.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    out = {}
+    for n, *_ in select:
+        c = consumers.get(n.output[0], [])
+        if len(c) == 1 and c[0].op_type == "Add":
+            other = [i for i in c[0].input if i != n.output[0]]
+            if len(other) == 1 and other[0] in inits and len(inits[other[0]].dims) == 1:
+                out[id(n)] = (c[0], other[0])
+    return out
+
+
+def quantize(m: onnx.ModelProto, form: str, select, amax: dict[str, float], per_channel: bool = False,
+             fold: dict[int, tuple] | None = None, shapes: dict[str, list[int]] | None = None) -> onnx.ModelProto:
+    """`fold` (from `bias_adds`): fold the bias into the integer matmul by appending a
+    constant input column `127` (i.e. `amax_x` after dequantisation) and a weight row
+    `bias / amax_x`, so the graph is `Q -> QLinearMatMul -> DQ` with no f32 Add between
+    matmul and activation; tract then fuses `DQ -> GELU -> Q` into one int8 lookup table."""
     g = m.graph
     inits = _inits(g)
+    fold = fold or {}
+    folded_adds = {id(v[0]) for v in fold.values()}
     new_nodes = []
     add_inits = []
     drop = set()
     chosen = {id(n) for n, *_ in select}
     for n in g.node:
+        if id(n) in folded_adds:
+            continue
         if id(n) not in chosen:
             new_nodes.append(n)
             continue
         x, wname = n.input[0], n.input[1]
         y = n.output[0]
         w = numpy_helper.to_array(inits[wname]).astype(np.float32)
+        xin = None
+        if id(n) in fold:
+            add, bname = fold[id(n)]
+            y = add.output[0]
+            drop.add(bname)
+            b = numpy_helper.to_array(inits[bname]).astype(np.float32)
+            w = np.concatenate([w, (b / np.float32(max(amax[x], 1e-12)))[None, :]], axis=0)
+            lead = shapes[x][:-1]
+            xin = (np.full(lead + [1], 127, np.int8), len(lead))
         if per_channel:
             sw = np.maximum(np.abs(w).max(axis=0), 1e-12) / 127.0  # [N]
         else:
@@ -94,6 +133,11 @@ def quantize(m: onnx.ModelProto, form: str, select, amax: dict[str, float], per_
                       numpy_helper.from_array(wq, names["wq"])]
         drop.add(wname)
         new_nodes.append(helper.make_node("QuantizeLinear", [x, names["sx"], names["zx"]], [names["xq"]], name=p + ".qx"))
+        if xin is not None:
+            add_inits.append(numpy_helper.from_array(xin[0], p + ".one"))
+            new_nodes.append(helper.make_node("Concat", [names["xq"], p + ".one"], [names["xq"] + ".1"], axis=xin[1],
+                                              name=p + ".cat1"))
+            names["xq"] = names["xq"] + ".1"
         if form == "qlinear":
             sy = np.float32(max(amax[y], 1e-12) / 127.0)
             zw = np.zeros(sw.shape, np.int8) if per_channel else np.array(0, np.int8)
@@ -175,10 +219,13 @@ def main(argv=None):
     ap.add_argument("--select", default="wide")
     ap.add_argument("--min-weights", type=int, default=128 * 512)
     ap.add_argument("--per-channel", action="store_true")
+    ap.add_argument("--fold-bias", action="store_true", help="fold Linear biases into the integer matmul")
     ap.add_argument("--data", help="cached dataset for calibration")
     ap.add_argument("--calib-split", default="val")
     ap.add_argument("--calib-n", type=int, default=64)
     ap.add_argument("--list", action="store_true", help="print the Linear MatMuls and exit")
+    ap.add_argument("--check-npz", help="write one calibration input and onnxruntime's output of the quantised "
+                                        "graph (image, epe, params) for the tract cross-check")
     a = ap.parse_args(argv)
     m = onnx.load(a.onnx)
     if a.list:
@@ -200,14 +247,30 @@ def main(argv=None):
         meta = {p.key: p.value for p in m.metadata_props}
         h, w = (int(v) for v in meta["fish2mesh.input_hw"].split(","))
         feeds = [{"image": rng.standard_normal((1, 3, h, w)).astype(np.float32), "epe": epe} for _ in range(8)]
-    names = sorted({t[0].input[0] for t in sel} | {t[0].output[0] for t in sel})
+    fold, shapes = {}, None
+    if a.fold_bias:
+        if a.form != "qlinear":
+            ap.error("--fold-bias needs --form qlinear")
+        fold = bias_adds(m, sel)
+    names = sorted({t[0].input[0] for t in sel} | {t[0].output[0] for t in sel}
+                   | {fold[id(t[0])][0].output[0] for t in sel if id(t[0]) in fold})
     amax = calibrate(m, names, feeds)
-    q = quantize(m, a.form, sel, amax, a.per_channel)
+    shapes = calibrate.shapes
+    q = quantize(m, a.form, sel, amax, a.per_channel, fold, shapes)
     meta = {p.key: p for p in q.metadata_props}
     p = meta.get("fish2mesh.quant") or q.metadata_props.add()
     p.key = "fish2mesh.quant"
-    p.value = f"{a.form}:{'per-channel' if a.per_channel else 'per-tensor'}:{len(sel)} matmuls"
+    p.value = (f"{a.form}:{'per-channel' if a.per_channel else 'per-tensor'}:{len(sel)} matmuls"
+               f"{':bias folded' if fold else ''}")
     onnx.save(q, a.out)
+    if a.check_npz:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        sess = ort.InferenceSession(a.out, so, providers=["CPUExecutionProvider"])
+        f = feeds[len(feeds) // 2]
+        np.savez(a.check_npz, image=f["image"], epe=f["epe"], params=sess.run(["params"], f)[0])
     print(json.dumps({"out": a.out, "form": a.form, "quantised_matmuls": len(sel),
                       "weights": int(sum(k * n for _, _, k, n in sel)), "bytes": os.path.getsize(a.out)}))
     return 0

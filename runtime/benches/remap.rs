@@ -13,30 +13,49 @@ fn main() {
     divan::main();
 }
 
-const OUT: EquirectSpec = EquirectSpec { width_px: 224, height_px: 224, fov_h_deg: 180.0, fov_v_deg: 180.0 };
+const OUT: EquirectSpec = EquirectSpec {
+    width_px: 224,
+    height_px: 224,
+    fov_h_deg: 180.0,
+    fov_v_deg: 180.0,
+};
 
 /// A 190-degree equidistant lens whose image circle fills the sensor height.
 fn calib(w: u32, h: u32) -> Calibration {
     let f = f64::from(h) * 0.5 / 95f64.to_radians();
-    let lens = Lens::Equidistant(Equidistant::new(f, f64::from(w) * 0.5, f64::from(h) * 0.5, 190.0).unwrap());
+    let lens = Lens::Equidistant(
+        Equidistant::new(f, f64::from(w) * 0.5, f64::from(h) * 0.5, 190.0).unwrap(),
+    );
     Calibration::new(w, h, lens, Mount::IDENTITY).unwrap()
 }
 
 fn pattern(w: u32, h: u32, bpp: u32) -> Vec<u8> {
-    (0..w * h * bpp).map(|i| ((i % 251) ^ (i / (w * bpp) * 7 % 256)) as u8).collect()
+    (0..w * h * bpp)
+        .map(|i| ((i % 251) ^ (i / (w * bpp) * 7 % 256)) as u8)
+        .collect()
 }
 
 fn remapper(format: PixelFormat, w: u32, h: u32) -> Remapper<Vec<f2m_runtime::remap::RemapEntry>> {
     let table = RemapTable::build(&calib(w, h), &OUT).unwrap();
     let stride = format.bytes_per_pixel().map_or(0, |b| b * w);
-    Remapper::new(table, FrameLayout { pixel_format: format, width_px: w, height_px: h, stride_bytes: stride }).unwrap()
+    Remapper::new(
+        table,
+        FrameLayout {
+            pixel_format: format,
+            width_px: w,
+            height_px: h,
+            stride_bytes: stride,
+        },
+    )
+    .unwrap()
 }
 
 fn run(bencher: Bencher, format: PixelFormat, w: u32, h: u32, payload: Vec<u8>) {
     let mut r = remapper(format, w, h);
     let mut out = vec![0f32; r.tensor_len()];
     bencher.bench_local(|| {
-        r.remap_tensor(black_box(&payload), black_box(&mut out)).unwrap();
+        r.remap_tensor(black_box(&payload), black_box(&mut out))
+            .unwrap();
     });
 }
 
@@ -47,12 +66,24 @@ fn yuyv_640x480_to_tensor(bencher: Bencher) {
 
 #[divan::bench]
 fn grey_1280x1024_to_tensor(bencher: Bencher) {
-    run(bencher, PixelFormat::Grey, 1280, 1024, pattern(1280, 1024, 1));
+    run(
+        bencher,
+        PixelFormat::Grey,
+        1280,
+        1024,
+        pattern(1280, 1024, 1),
+    );
 }
 
 #[divan::bench]
 fn rgb24_1280x1024_to_tensor(bencher: Bencher) {
-    run(bencher, PixelFormat::Rgb24, 1280, 1024, pattern(1280, 1024, 3));
+    run(
+        bencher,
+        PixelFormat::Rgb24,
+        1280,
+        1024,
+        pattern(1280, 1024, 3),
+    );
 }
 
 #[divan::bench]
@@ -71,7 +102,8 @@ fn yuyv_640x480_to_rgb8(bencher: Bencher) {
     let mut r = remapper(PixelFormat::Yuyv, 640, 480);
     let mut out = vec![0u8; r.rgb8_len()];
     bencher.bench_local(|| {
-        r.remap_rgb8(black_box(&payload), black_box(&mut out)).unwrap();
+        r.remap_rgb8(black_box(&payload), black_box(&mut out))
+            .unwrap();
     });
 }
 

@@ -6,8 +6,8 @@
 //!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile]
 //! ```
 //!
-//! For each graph it prints one line: load+optimise time, median and p99 of `runs`
-//! timed runs (ms). `--check` reads `image`, `epe` (inputs) and `params` (the reference
+//! For each graph it prints one line: load+optimise time, median, p99 and min of `runs`
+//! timed runs (wall ms) and the process CPU time per run (robust to other load). `--check` reads `image`, `epe` (inputs) and `params` (the reference
 //! output, from PyTorch) from an uncompressed npz (`np.savez`) and fails when the maximum
 //! of `|tract - params| / max|params|` exceeds `--rtol`; the inputs of the npz are then
 //! also the ones timed. Without `--check` the inputs are fixed pseudo-random values of the
@@ -88,6 +88,18 @@ fn synthetic_inputs(model: &TypedModel) -> Result<TVec<TValue>> {
     Ok(out)
 }
 
+/// User + system CPU time of this process so far, ms (`/proc/self/stat`, clock ticks of
+/// 10 ms; `None` off Linux). Summed over many runs it measures the work of a run without
+/// the time the scheduler gave to other processes.
+fn process_cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) * 10.0)
+}
+
 fn percentile_ms(sorted_ms: &[f64], q: f64) -> f64 {
     let i = ((sorted_ms.len() as f64 - 1.0) * q).round() as usize;
     sorted_ms.get(i).copied().unwrap_or(f64::NAN)
@@ -140,22 +152,28 @@ fn main() -> Result<()> {
             out = state.run(inputs.clone())?;
         }
         let mut ms = Vec::with_capacity(a.runs);
+        let cpu0 = process_cpu_ms();
         for _ in 0..a.runs {
             let t = Instant::now();
             out = state.run(inputs.clone())?;
             ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
+        let cpu_ms = match (cpu0, process_cpu_ms()) {
+            (Some(a0), Some(a1)) => (a1 - a0) / a.runs as f64,
+            _ => f64::NAN,
+        };
         ms.sort_by(f64::total_cmp);
         if a.profile {
             profile(&mut state, &inputs, a.runs)?;
         }
         let mut line = format!(
-            "{}: load+optimise {:.0} ms, median {:.2} ms, p99 {:.2} ms, min {:.2} ms ({} runs)",
+            "{}: load+optimise {:.0} ms, median {:.2} ms, p99 {:.2} ms, min {:.2} ms, cpu {:.2} ms/run ({} runs)",
             path.display(),
             load_ms,
             percentile_ms(&ms, 0.5),
             percentile_ms(&ms, 0.99),
             ms.first().copied().unwrap_or(f64::NAN),
+            cpu_ms,
             a.runs
         );
         if let Some(want) = reference {

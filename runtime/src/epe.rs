@@ -38,14 +38,28 @@ pub struct EpeSpec {
 pub enum EpeError {
     #[error(transparent)]
     Spec(#[from] RemapError),
-    #[error("epe patch_px: expected a divisor of both {width_px} and {height_px}, found {patch_px}")]
-    Patch { patch_px: u32, width_px: u32, height_px: u32 },
+    #[error(
+        "epe patch_px: expected a divisor of both {width_px} and {height_px}, found {patch_px}"
+    )]
+    Patch {
+        patch_px: u32,
+        width_px: u32,
+        height_px: u32,
+    },
     #[error("epe bins: expected 1 to 40 (B^3 must fit a u16 index), found {bins}")]
     Bins { bins: u32 },
     #[error("epe {what}: expected {expected} values, found {found}")]
-    Len { what: &'static str, expected: usize, found: usize },
+    Len {
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
     #[error("epe index of token {token} is {index}, past the table's {rows} rows")]
-    IndexRange { token: usize, index: u16, rows: usize },
+    IndexRange {
+        token: usize,
+        index: u16,
+        rows: usize,
+    },
     #[error("epe table: {0}")]
     Table(#[from] TableError),
 }
@@ -53,9 +67,17 @@ pub enum EpeError {
 impl EpeSpec {
     pub fn validate(&self) -> Result<(), EpeError> {
         self.equirect.validate()?;
-        let (w, h, p) = (self.equirect.width_px, self.equirect.height_px, self.patch_px);
+        let (w, h, p) = (
+            self.equirect.width_px,
+            self.equirect.height_px,
+            self.patch_px,
+        );
         if p == 0 || w % p != 0 || h % p != 0 {
-            return Err(EpeError::Patch { patch_px: p, width_px: w, height_px: h });
+            return Err(EpeError::Patch {
+                patch_px: p,
+                width_px: w,
+                height_px: h,
+            });
         }
         if !(1..=MAX_BINS).contains(&self.bins) {
             return Err(EpeError::Bins { bins: self.bins });
@@ -91,7 +113,9 @@ impl EpeSpec {
     /// The index of token `(tx, ty)`.
     pub fn token_index(&self, tx: u32, ty: u32) -> u16 {
         let p = f64::from(self.patch_px);
-        let ray = self.equirect.ray_in_cam((f64::from(tx) + 0.5) * p, (f64::from(ty) + 0.5) * p);
+        let ray = self
+            .equirect
+            .ray_in_cam((f64::from(tx) + 0.5) * p, (f64::from(ty) + 0.5) * p);
         let (ix, iy, iz) = (self.bin(ray.x), self.bin(ray.y), self.bin(ray.z));
         ((ix * self.bins + iy) * self.bins + iz) as u16
     }
@@ -109,7 +133,11 @@ pub fn build_index_into(spec: &EpeSpec, out: &mut [u16]) -> Result<(), EpeError>
     spec.validate()?;
     let t = spec.tokens();
     if out.len() != t {
-        return Err(EpeError::Len { what: "index output", expected: t, found: out.len() });
+        return Err(EpeError::Len {
+            what: "index output",
+            expected: t,
+            found: out.len(),
+        });
     }
     let (tw, _) = spec.grid();
     for (k, o) in out.iter_mut().enumerate() {
@@ -120,18 +148,37 @@ pub fn build_index_into(spec: &EpeSpec, out: &mut [u16]) -> Result<(), EpeError>
 }
 
 /// Gather `pos_table[index[t]]` (rows of `dim` values) into `out` (`[T, dim]`).
-pub fn gather_into(index: &[u16], pos_table: &[f32], dim: usize, out: &mut [f32]) -> Result<(), EpeError> {
+pub fn gather_into(
+    index: &[u16],
+    pos_table: &[f32],
+    dim: usize,
+    out: &mut [f32],
+) -> Result<(), EpeError> {
     if dim == 0 || pos_table.len() % dim != 0 {
-        return Err(EpeError::Len { what: "table (rows x dim)", expected: dim.max(1), found: pos_table.len() });
+        return Err(EpeError::Len {
+            what: "table (rows x dim)",
+            expected: dim.max(1),
+            found: pos_table.len(),
+        });
     }
     let rows = pos_table.len() / dim;
     let expected = index.len() * dim;
     if out.len() != expected {
-        return Err(EpeError::Len { what: "EPE tensor", expected, found: out.len() });
+        return Err(EpeError::Len {
+            what: "EPE tensor",
+            expected,
+            found: out.len(),
+        });
     }
     for (token, (&i, o)) in index.iter().zip(out.chunks_exact_mut(dim)).enumerate() {
         let start = usize::from(i) * dim;
-        let row = pos_table.get(start..start + dim).ok_or(EpeError::IndexRange { token, index: i, rows })?;
+        let row = pos_table
+            .get(start..start + dim)
+            .ok_or(EpeError::IndexRange {
+                token,
+                index: i,
+                rows,
+            })?;
         o.copy_from_slice(row);
     }
     Ok(())
@@ -145,7 +192,11 @@ pub fn index_from_table<'a>(t: &Table<'a>) -> Result<&'a [u16], EpeError> {
 }
 
 /// View an EPE tensor stored in the container (kind `epe`, f32 `[T, C]`).
-pub fn tensor_from_table<'a>(t: &Table<'a>, tokens: usize, dim: usize) -> Result<&'a [f32], EpeError> {
+pub fn tensor_from_table<'a>(
+    t: &Table<'a>,
+    tokens: usize,
+    dim: usize,
+) -> Result<&'a [f32], EpeError> {
     t.expect_kind(TableKind::EPE)?;
     t.expect_dims(&[Some(tokens as u32), Some(dim as u32)])?;
     Ok(t.as_f32()?)
@@ -172,7 +223,11 @@ impl EpeIndex {
     pub fn gather(&self, pos_table: &[f32], dim: usize) -> Result<Vec<f32>, EpeError> {
         let rows = self.spec.rows();
         if pos_table.len() != rows * dim {
-            return Err(EpeError::Len { what: "learned table (B^3 x C)", expected: rows * dim, found: pos_table.len() });
+            return Err(EpeError::Len {
+                what: "learned table (B^3 x C)",
+                expected: rows * dim,
+                found: pos_table.len(),
+            });
         }
         let mut out = vec![0f32; self.index.len() * dim];
         gather_into(&self.index, pos_table, dim, &mut out)?;
@@ -185,7 +240,10 @@ impl EpeIndex {
         let header = TableHeader {
             kind: TableKind::EPE_INDEX,
             dtype: DType::U16,
-            dims: Dims { ndim: 1, dims: [self.index.len() as u32, 0, 0, 0] },
+            dims: Dims {
+                ndim: 1,
+                dims: [self.index.len() as u32, 0, 0, 0],
+            },
             scale: 1.0,
             calibration: 0,
             model,
@@ -197,16 +255,28 @@ impl EpeIndex {
 
 /// Container bytes of an EPE tensor `[T, C]` (kind `epe`), bound to a model (std).
 #[cfg(feature = "std")]
-pub fn tensor_table_bytes(spec: &EpeSpec, tensor: &[f32], dim: usize, model: u64) -> Result<Vec<u8>, EpeError> {
+pub fn tensor_table_bytes(
+    spec: &EpeSpec,
+    tensor: &[f32],
+    dim: usize,
+    model: u64,
+) -> Result<Vec<u8>, EpeError> {
     use crate::table::{encode_vec, f32_payload, DType, Dims, TableHeader};
     let t = spec.tokens();
     if tensor.len() != t * dim {
-        return Err(EpeError::Len { what: "EPE tensor", expected: t * dim, found: tensor.len() });
+        return Err(EpeError::Len {
+            what: "EPE tensor",
+            expected: t * dim,
+            found: tensor.len(),
+        });
     }
     let header = TableHeader {
         kind: TableKind::EPE,
         dtype: DType::F32,
-        dims: Dims { ndim: 2, dims: [t as u32, dim as u32, 0, 0] },
+        dims: Dims {
+            ndim: 2,
+            dims: [t as u32, dim as u32, 0, 0],
+        },
         scale: 1.0,
         calibration: 0,
         model,
@@ -220,7 +290,11 @@ mod tests {
     use super::*;
 
     fn spec(bins: u32) -> EpeSpec {
-        EpeSpec { equirect: EquirectSpec::default(), patch_px: 16, bins }
+        EpeSpec {
+            equirect: EquirectSpec::default(),
+            patch_px: 16,
+            bins,
+        }
     }
 
     #[test]
@@ -257,8 +331,23 @@ mod tests {
         let mut out = [0f32; 6];
         gather_into(&idx, &table, 2, &mut out).unwrap();
         assert_eq!(out, [2.0, 2.5, 0.0, 0.5, 1.0, 1.5]);
-        assert!(matches!(gather_into(&[3], &table, 2, &mut out[..2]), Err(EpeError::IndexRange { .. })));
-        assert!(matches!(build_index_into(&EpeSpec { patch_px: 15, ..spec(8) }, &mut [0; 1]), Err(EpeError::Patch { .. })));
-        assert!(matches!(build_index_into(&spec(41), &mut [0; 196]), Err(EpeError::Bins { bins: 41 })));
+        assert!(matches!(
+            gather_into(&[3], &table, 2, &mut out[..2]),
+            Err(EpeError::IndexRange { .. })
+        ));
+        assert!(matches!(
+            build_index_into(
+                &EpeSpec {
+                    patch_px: 15,
+                    ..spec(8)
+                },
+                &mut [0; 1]
+            ),
+            Err(EpeError::Patch { .. })
+        ));
+        assert!(matches!(
+            build_index_into(&spec(41), &mut [0; 196]),
+            Err(EpeError::Bins { bins: 41 })
+        ));
     }
 }

@@ -96,23 +96,55 @@ pub mod meta {
         #[error("{file}: cannot read the ONNX model: {msg}")]
         Read { file: String, msg: String },
         #[error("{file}: metadata_props: missing key `{key}` (expected {expected})")]
-        MissingKey { file: String, key: &'static str, expected: &'static str },
+        MissingKey {
+            file: String,
+            key: &'static str,
+            expected: &'static str,
+        },
         #[error("{file}: metadata_props `{key}`: expected {expected}, found `{found}`")]
-        BadValue { file: String, key: &'static str, expected: String, found: String },
+        BadValue {
+            file: String,
+            key: &'static str,
+            expected: String,
+            found: String,
+        },
         #[error("{file}: missing initializer `{name}` (expected {expected})")]
-        MissingInitializer { file: String, name: &'static str, expected: String },
+        MissingInitializer {
+            file: String,
+            name: &'static str,
+            expected: String,
+        },
         #[error("{file}: initializer `{name}` {field}: expected {expected}, found {found}")]
-        BadInitializer { file: String, name: &'static str, field: &'static str, expected: String, found: String },
+        BadInitializer {
+            file: String,
+            name: &'static str,
+            field: &'static str,
+            expected: String,
+            found: String,
+        },
         #[error("{file}: graph {what} `{name}`: missing (expected {expected})")]
-        MissingIo { file: String, what: &'static str, name: &'static str, expected: String },
+        MissingIo {
+            file: String,
+            what: &'static str,
+            name: &'static str,
+            expected: String,
+        },
         #[error("{file}: graph {what} `{name}`: expected {expected}, found {found}")]
-        BadIo { file: String, what: &'static str, name: &'static str, expected: String, found: String },
+        BadIo {
+            file: String,
+            what: &'static str,
+            name: &'static str,
+            expected: String,
+            found: String,
+        },
     }
 
     fn io_spec(v: &pb::ValueInfoProto) -> IoSpec {
         let mut elem_type = 0;
         let mut shape = Vec::new();
-        if let Some(pb::type_proto::Value::TensorType(t)) = v.r#type.as_ref().and_then(|t| t.value.as_ref()) {
+        if let Some(pb::type_proto::Value::TensorType(t)) =
+            v.r#type.as_ref().and_then(|t| t.value.as_ref())
+        {
             elem_type = t.elem_type;
             if let Some(s) = &t.shape {
                 shape = s
@@ -125,11 +157,18 @@ pub mod meta {
                     .collect();
             }
         }
-        IoSpec { name: v.name.clone(), elem_type, shape }
+        IoSpec {
+            name: v.name.clone(),
+            elem_type,
+            shape,
+        }
     }
 
     fn shape_str(s: &[Option<i64>]) -> String {
-        let parts: Vec<String> = s.iter().map(|d| d.map_or("?".into(), |n| n.to_string())).collect();
+        let parts: Vec<String> = s
+            .iter()
+            .map(|d| d.map_or("?".into(), |n| n.to_string()))
+            .collect();
         format!("[{}]", parts.join(", "))
     }
 
@@ -138,23 +177,36 @@ pub mod meta {
         pub fn from_onnx(path: impl AsRef<Path>) -> Result<ModelMeta, ModelMetaError> {
             let path = path.as_ref();
             let file = path.display().to_string();
-            let proto = tract_onnx::onnx()
-                .proto_model_for_path(path)
-                .map_err(|e| ModelMetaError::Read { file: file.clone(), msg: format!("{e:#}") })?;
+            let proto = tract_onnx::onnx().proto_model_for_path(path).map_err(|e| {
+                ModelMetaError::Read {
+                    file: file.clone(),
+                    msg: format!("{e:#}"),
+                }
+            })?;
             Self::from_proto(&proto, path)
         }
 
         /// Read an already-decoded `ModelProto`; `path` is used in messages.
-        pub fn from_proto(proto: &pb::ModelProto, path: &Path) -> Result<ModelMeta, ModelMetaError> {
+        pub fn from_proto(
+            proto: &pb::ModelProto,
+            path: &Path,
+        ) -> Result<ModelMeta, ModelMetaError> {
             let file = path.display().to_string();
-            let metadata: Vec<(String, String)> =
-                proto.metadata_props.iter().map(|p| (p.key.clone(), p.value.clone())).collect();
+            let metadata: Vec<(String, String)> = proto
+                .metadata_props
+                .iter()
+                .map(|p| (p.key.clone(), p.value.clone()))
+                .collect();
             let get = |key: &'static str, expected: &'static str| -> Result<&str, ModelMetaError> {
                 metadata
                     .iter()
                     .find(|(k, _)| k == key)
                     .map(|(_, v)| v.trim())
-                    .ok_or(ModelMetaError::MissingKey { file: file.clone(), key, expected })
+                    .ok_or(ModelMetaError::MissingKey {
+                        file: file.clone(),
+                        key,
+                        expected,
+                    })
             };
             let bad = |key: &'static str, expected: &str, found: &str| ModelMetaError::BadValue {
                 file: file.clone(),
@@ -170,7 +222,9 @@ pub mod meta {
             let hw = get(KEYS[2], "`H,W`")?;
             let (input_h, input_w) = hw
                 .split_once(',')
-                .and_then(|(h, w)| Some((h.trim().parse::<u32>().ok()?, w.trim().parse::<u32>().ok()?)))
+                .and_then(|(h, w)| {
+                    Some((h.trim().parse::<u32>().ok()?, w.trim().parse::<u32>().ok()?))
+                })
                 .filter(|&(h, w)| h > 0 && w > 0)
                 .ok_or_else(|| bad(KEYS[2], "`H,W` (two whole numbers > 0)", hw))?;
             let patch_s = get(KEYS[3], "the patch size in pixels")?;
@@ -178,13 +232,27 @@ pub mod meta {
                 .parse::<u32>()
                 .ok()
                 .filter(|&p| p > 0 && input_h % p == 0 && input_w % p == 0)
-                .ok_or_else(|| bad(KEYS[3], &format!("a whole number > 0 dividing {input_h} and {input_w}"), patch_s))?;
+                .ok_or_else(|| {
+                    bad(
+                        KEYS[3],
+                        &format!("a whole number > 0 dividing {input_h} and {input_w}"),
+                        patch_s,
+                    )
+                })?;
             let fov = get(KEYS[4], "`fov_h,fov_v` in degrees")?;
             let (fov_h_deg, fov_v_deg) = fov
                 .split_once(',')
-                .and_then(|(h, v)| Some((h.trim().parse::<f64>().ok()?, v.trim().parse::<f64>().ok()?)))
+                .and_then(|(h, v)| {
+                    Some((h.trim().parse::<f64>().ok()?, v.trim().parse::<f64>().ok()?))
+                })
                 .filter(|&(h, v)| h > 0.0 && h <= 360.0 && v > 0.0 && v <= 180.0)
-                .ok_or_else(|| bad(KEYS[4], "`fov_h,fov_v` in degrees, fov_h in (0, 360], fov_v in (0, 180]", fov))?;
+                .ok_or_else(|| {
+                    bad(
+                        KEYS[4],
+                        "`fov_h,fov_v` in degrees, fov_h in (0, 360], fov_v in (0, 180]",
+                        fov,
+                    )
+                })?;
             let epe_s = get(KEYS[5], "`sphere`, `learned2d` or `none`")?;
             let epe = match epe_s {
                 "sphere" => EpeKind::Sphere,
@@ -192,17 +260,34 @@ pub mod meta {
                 "none" => EpeKind::None,
                 other => return Err(bad(KEYS[5], "`sphere`, `learned2d` or `none`", other)),
             };
-            let num = |key: &'static str, expected: &'static str, range: core::ops::RangeInclusive<u32>| {
+            let num = |key: &'static str,
+                       expected: &'static str,
+                       range: core::ops::RangeInclusive<u32>| {
                 let s = get(key, expected)?;
-                s.parse::<u32>().ok().filter(|v| range.contains(v)).ok_or_else(|| bad(key, expected, s))
+                s.parse::<u32>()
+                    .ok()
+                    .filter(|v| range.contains(v))
+                    .ok_or_else(|| bad(key, expected, s))
             };
             let (epe_bins, epe_dim) = match epe {
                 EpeKind::None => (
-                    metadata.iter().find(|(k, _)| k == KEYS[6]).and_then(|(_, v)| v.trim().parse().ok()).unwrap_or(0),
-                    metadata.iter().find(|(k, _)| k == KEYS[7]).and_then(|(_, v)| v.trim().parse().ok()).unwrap_or(0),
+                    metadata
+                        .iter()
+                        .find(|(k, _)| k == KEYS[6])
+                        .and_then(|(_, v)| v.trim().parse().ok())
+                        .unwrap_or(0),
+                    metadata
+                        .iter()
+                        .find(|(k, _)| k == KEYS[7])
+                        .and_then(|(_, v)| v.trim().parse().ok())
+                        .unwrap_or(0),
                 ),
                 _ => (
-                    num(KEYS[6], "the bin count B, 1 to 40", 1..=crate::epe::MAX_BINS)?,
+                    num(
+                        KEYS[6],
+                        "the bin count B, 1 to 40",
+                        1..=crate::epe::MAX_BINS,
+                    )?,
                     num(KEYS[7], "the embedding width C, at least 1", 1..=u32::MAX)?,
                 ),
             };
@@ -221,25 +306,37 @@ pub mod meta {
                 (Vec::new(), Vec::new())
             } else {
                 let expected_dims = format!("[{rows}, {epe_dim}]");
-                let t = graph.initializer.iter().find(|t| t.name == EPE_TABLE).ok_or_else(|| {
-                    ModelMetaError::MissingInitializer {
+                let t = graph
+                    .initializer
+                    .iter()
+                    .find(|t| t.name == EPE_TABLE)
+                    .ok_or_else(|| ModelMetaError::MissingInitializer {
                         file: file.clone(),
                         name: EPE_TABLE,
                         expected: format!("f32 {expected_dims}"),
+                    })?;
+                let bad_init = |field: &'static str, expected: String, found: String| {
+                    ModelMetaError::BadInitializer {
+                        file: file.clone(),
+                        name: EPE_TABLE,
+                        field,
+                        expected,
+                        found,
                     }
-                })?;
-                let bad_init = |field: &'static str, expected: String, found: String| ModelMetaError::BadInitializer {
-                    file: file.clone(),
-                    name: EPE_TABLE,
-                    field,
-                    expected,
-                    found,
                 };
                 if t.data_type != pb::tensor_proto::DataType::Float as i32 {
-                    return Err(bad_init("data_type", "1 (FLOAT)".into(), t.data_type.to_string()));
+                    return Err(bad_init(
+                        "data_type",
+                        "1 (FLOAT)".into(),
+                        t.data_type.to_string(),
+                    ));
                 }
                 if t.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
-                    return Err(bad_init("data_location", "data inside the model file".into(), "EXTERNAL".into()));
+                    return Err(bad_init(
+                        "data_location",
+                        "data inside the model file".into(),
+                        "EXTERNAL".into(),
+                    ));
                 }
                 let dims: Vec<usize> = t.dims.iter().map(|&d| d.max(0) as usize).collect();
                 if dims != [rows, epe_dim as usize] {
@@ -248,51 +345,92 @@ pub mod meta {
                 let n = rows * epe_dim as usize;
                 let values: Vec<f32> = if !t.raw_data.is_empty() {
                     if t.raw_data.len() != n * 4 {
-                        return Err(bad_init("raw_data", format!("{} bytes", n * 4), format!("{} bytes", t.raw_data.len())));
+                        return Err(bad_init(
+                            "raw_data",
+                            format!("{} bytes", n * 4),
+                            format!("{} bytes", t.raw_data.len()),
+                        ));
                     }
-                    t.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+                    t.raw_data
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect()
                 } else {
                     if t.float_data.len() != n {
-                        return Err(bad_init("float_data", format!("{n} values"), format!("{} values", t.float_data.len())));
+                        return Err(bad_init(
+                            "float_data",
+                            format!("{n} values"),
+                            format!("{} values", t.float_data.len()),
+                        ));
                     }
                     t.float_data.clone()
                 };
                 if let Some(i) = values.iter().position(|x| !x.is_finite()) {
-                    return Err(bad_init("values", "finite numbers".into(), format!("{} at index {i}", values[i])));
+                    return Err(bad_init(
+                        "values",
+                        "finite numbers".into(),
+                        format!("{} at index {i}", values[i]),
+                    ));
                 }
                 (values, dims)
             };
 
-            let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
-            let inputs: Vec<IoSpec> =
-                graph.input.iter().filter(|i| !initializers.contains(&i.name.as_str())).map(io_spec).collect();
+            let initializers: Vec<&str> =
+                graph.initializer.iter().map(|t| t.name.as_str()).collect();
+            let inputs: Vec<IoSpec> = graph
+                .input
+                .iter()
+                .filter(|i| !initializers.contains(&i.name.as_str()))
+                .map(io_spec)
+                .collect();
             let outputs: Vec<IoSpec> = graph.output.iter().map(io_spec).collect();
-            let check_io = |what: &'static str, list: &[IoSpec], name: &'static str, want: &[i64]| {
-                let want_s = format!("f32 {}", shape_str(&want.iter().map(|&d| Some(d)).collect::<Vec<_>>()));
-                let io = list.iter().find(|i| i.name == name).ok_or_else(|| ModelMetaError::MissingIo {
-                    file: file.clone(),
-                    what,
-                    name,
-                    expected: want_s.clone(),
-                })?;
-                let ok = io.elem_type == 1
-                    && io.shape.len() == want.len()
-                    && io.shape.iter().zip(want).enumerate().all(|(i, (d, &w))| *d == Some(w) || (i == 0 && d.is_none()));
-                if ok {
-                    Ok(())
-                } else {
-                    Err(ModelMetaError::BadIo {
-                        file: file.clone(),
-                        what,
-                        name,
-                        expected: want_s,
-                        found: format!("elem_type {} {}", io.elem_type, shape_str(&io.shape)),
-                    })
-                }
-            };
-            check_io("input", &inputs, "image", &[1, 3, i64::from(input_h), i64::from(input_w)])?;
+            let check_io =
+                |what: &'static str, list: &[IoSpec], name: &'static str, want: &[i64]| {
+                    let want_s = format!(
+                        "f32 {}",
+                        shape_str(&want.iter().map(|&d| Some(d)).collect::<Vec<_>>())
+                    );
+                    let io = list.iter().find(|i| i.name == name).ok_or_else(|| {
+                        ModelMetaError::MissingIo {
+                            file: file.clone(),
+                            what,
+                            name,
+                            expected: want_s.clone(),
+                        }
+                    })?;
+                    let ok = io.elem_type == 1
+                        && io.shape.len() == want.len()
+                        && io
+                            .shape
+                            .iter()
+                            .zip(want)
+                            .enumerate()
+                            .all(|(i, (d, &w))| *d == Some(w) || (i == 0 && d.is_none()));
+                    if ok {
+                        Ok(())
+                    } else {
+                        Err(ModelMetaError::BadIo {
+                            file: file.clone(),
+                            what,
+                            name,
+                            expected: want_s,
+                            found: format!("elem_type {} {}", io.elem_type, shape_str(&io.shape)),
+                        })
+                    }
+                };
+            check_io(
+                "input",
+                &inputs,
+                "image",
+                &[1, 3, i64::from(input_h), i64::from(input_w)],
+            )?;
             if epe != EpeKind::None {
-                check_io("input", &inputs, "epe", &[1, tokens as i64, i64::from(epe_dim)])?;
+                check_io(
+                    "input",
+                    &inputs,
+                    "epe",
+                    &[1, tokens as i64, i64::from(epe_dim)],
+                )?;
             }
             check_io("output", &outputs, "params", &[1, N_PARAMS as i64])?;
 
@@ -301,7 +439,11 @@ pub mod meta {
             for key in KEYS {
                 h.bytes(key.as_bytes());
                 h.bytes(&[0]);
-                let v = metadata.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str()).unwrap_or("");
+                let v = metadata
+                    .iter()
+                    .find(|(k, _)| k == key)
+                    .map(|(_, v)| v.as_str())
+                    .unwrap_or("");
                 h.bytes(v.as_bytes());
                 h.bytes(&[0]);
             }
@@ -344,7 +486,11 @@ pub mod meta {
 
         /// Token grid and bins for the EPE (bins 0 unless `epe = sphere`).
         pub fn epe_spec(&self) -> EpeSpec {
-            EpeSpec { equirect: self.equirect_spec(), patch_px: self.patch, bins: self.epe_bins }
+            EpeSpec {
+                equirect: self.equirect_spec(),
+                patch_px: self.patch,
+                bins: self.epe_bins,
+            }
         }
 
         /// Number of tokens `T`.
@@ -358,28 +504,40 @@ pub mod meta {
         use super::*;
 
         fn fixture(name: &str) -> PathBuf {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures").join(name)
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../tests/fixtures")
+                .join(name)
         }
 
         fn proto() -> pb::ModelProto {
-            tract_onnx::onnx().proto_model_for_path(fixture("tiny_sphere.onnx")).unwrap()
+            tract_onnx::onnx()
+                .proto_model_for_path(fixture("tiny_sphere.onnx"))
+                .unwrap()
         }
 
         fn set(p: &mut pb::ModelProto, key: &str, value: Option<&str>) {
             p.metadata_props.retain(|e| e.key != key);
             if let Some(v) = value {
-                p.metadata_props.push(pb::StringStringEntryProto { key: key.into(), value: v.into() });
+                p.metadata_props.push(pb::StringStringEntryProto {
+                    key: key.into(),
+                    value: v.into(),
+                });
             }
         }
 
         fn err(p: &pb::ModelProto) -> String {
-            ModelMeta::from_proto(p, Path::new("m.onnx")).unwrap_err().to_string()
+            ModelMeta::from_proto(p, Path::new("m.onnx"))
+                .unwrap_err()
+                .to_string()
         }
 
         #[test]
         fn reads_the_fixture() {
             let m = ModelMeta::from_proto(&proto(), Path::new("m.onnx")).unwrap();
-            assert_eq!((m.input_h, m.input_w, m.patch, m.epe_bins, m.epe_dim), (32, 32, 8, 4, 8));
+            assert_eq!(
+                (m.input_h, m.input_w, m.patch, m.epe_bins, m.epe_dim),
+                (32, 32, 8, 4, 8)
+            );
             assert_eq!(m.epe, EpeKind::Sphere);
             assert_eq!(m.epe_table_dims, vec![64, 8]);
             assert_eq!(m.tokens(), 16);
@@ -409,9 +567,16 @@ pub mod meta {
             let mut p = proto();
             set(&mut p, "fish2mesh.epe_bins", Some("5"));
             let e = err(&p);
-            assert!(e.contains("fish2mesh.epe_table") && e.contains("[125, 8]"), "{e}");
+            assert!(
+                e.contains("fish2mesh.epe_table") && e.contains("[125, 8]"),
+                "{e}"
+            );
             let mut p = proto();
-            p.graph.as_mut().unwrap().initializer.retain(|t| t.name != EPE_TABLE);
+            p.graph
+                .as_mut()
+                .unwrap()
+                .initializer
+                .retain(|t| t.name != EPE_TABLE);
             assert!(err(&p).contains("missing initializer `fish2mesh.epe_table`"));
             let mut p = proto();
             p.graph.as_mut().unwrap().input.retain(|i| i.name != "epe");
@@ -420,8 +585,13 @@ pub mod meta {
             let mut p = proto();
             set(&mut p, "fish2mesh.input_hw", Some("32,40"));
             let e = err(&p);
-            assert!(e.contains("input `image`") && e.contains("[1, 3, 32, 40]"), "{e}");
-            let e = ModelMeta::from_onnx(fixture("missing.onnx")).unwrap_err().to_string();
+            assert!(
+                e.contains("input `image`") && e.contains("[1, 3, 32, 40]"),
+                "{e}"
+            );
+            let e = ModelMeta::from_onnx(fixture("missing.onnx"))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("missing.onnx"), "{e}");
         }
     }

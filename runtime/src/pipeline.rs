@@ -170,6 +170,11 @@ impl Pipeline {
         &self.engine
     }
 
+    /// The engine alone, e.g. to measure what tract costs outside the pipeline's stages.
+    pub fn engine_mut(&mut self) -> &mut Engine {
+        &mut self.engine
+    }
+
     /// The raw model output of the last frame.
     pub fn last_params(&self) -> &[f32; N_PARAMS] {
         &self.params

@@ -172,7 +172,10 @@ impl Dims {
         }
         let mut dims = [0; 4];
         dims[..d.len()].copy_from_slice(d);
-        Some(Dims { ndim: d.len() as u8, dims })
+        Some(Dims {
+            ndim: d.len() as u8,
+            dims,
+        })
     }
 
     pub fn as_slice(&self) -> &[u32] {
@@ -181,7 +184,9 @@ impl Dims {
 
     /// Number of elements (`None` on overflow).
     pub fn count(&self) -> Option<u64> {
-        self.as_slice().iter().try_fold(1u64, |a, &d| a.checked_mul(u64::from(d)))
+        self.as_slice()
+            .iter()
+            .try_fold(1u64, |a, &d| a.checked_mul(u64::from(d)))
     }
 }
 
@@ -234,16 +239,24 @@ pub enum TableError {
     #[error("table checksum: expected crc32 {expected:#010x}, computed {found:#010x}")]
     Checksum { expected: u32, found: u32 },
     #[error("table kind: expected {expected}, found {found}")]
-    WrongKind { expected: TableKind, found: TableKind },
+    WrongKind {
+        expected: TableKind,
+        found: TableKind,
+    },
     #[error("table dtype: expected {expected}, found {found}")]
-    DtypeMismatch { expected: &'static str, found: &'static str },
+    DtypeMismatch {
+        expected: &'static str,
+        found: &'static str,
+    },
     #[error("table dtype: unknown code {found}")]
     UnknownDtype { found: u16 },
     #[error("table dims: {what}")]
     BadDims { what: &'static str },
     #[error("table dims: expected {expected}, found {found}")]
     DimsMismatch { expected: Dims, found: Dims },
-    #[error("table payload_len: the dims and dtype need {expected} bytes, the header says {found}")]
+    #[error(
+        "table payload_len: the dims and dtype need {expected} bytes, the header says {found}"
+    )]
     PayloadLen { expected: u64, found: u64 },
     #[error("table payload_offset: expected {expected}, found {found}")]
     PayloadOffset { expected: u32, found: u32 },
@@ -256,11 +269,19 @@ pub enum TableError {
     #[error("table payload: zero-copy views need a little-endian target")]
     BigEndian,
     #[error("table {field}: made for {found:#018x}, expected {expected:#018x}")]
-    Mismatch { field: &'static str, expected: u64, found: u64 },
+    Mismatch {
+        field: &'static str,
+        expected: u64,
+        found: u64,
+    },
     #[error("table output buffer: expected at least {expected} bytes, found {found}")]
     OutputLen { expected: usize, found: usize },
     #[error("table param {index}: expected {expected}, found {found}")]
-    Param { index: usize, expected: u32, found: u32 },
+    Param {
+        index: usize,
+        expected: u32,
+        found: u32,
+    },
 }
 
 fn u16_at(b: &[u8], r: core::ops::Range<usize>) -> u16 {
@@ -298,7 +319,10 @@ impl<'a> Table<'a> {
     /// Check and parse a table (header, lengths, CRC).
     pub fn parse(bytes: &'a [u8]) -> Result<Table<'a>, TableError> {
         if bytes.len() < HEADER_LEN {
-            return Err(TableError::Truncated { needed: HEADER_LEN as u64, found: bytes.len() });
+            return Err(TableError::Truncated {
+                needed: HEADER_LEN as u64,
+                found: bytes.len(),
+            });
         }
         let mut magic = [0u8; 8];
         magic.copy_from_slice(&bytes[field::MAGIC]);
@@ -307,22 +331,36 @@ impl<'a> Table<'a> {
         }
         let version = u16_at(bytes, field::VERSION);
         if version != VERSION {
-            return Err(TableError::BadVersion { expected: VERSION, found: version });
+            return Err(TableError::BadVersion {
+                expected: VERSION,
+                found: version,
+            });
         }
         let offset = u32_at(bytes, field::PAYLOAD_OFFSET);
         if offset as usize != HEADER_LEN {
-            return Err(TableError::PayloadOffset { expected: HEADER_LEN as u32, found: offset });
+            return Err(TableError::PayloadOffset {
+                expected: HEADER_LEN as u32,
+                found: offset,
+            });
         }
         let payload_len = u64_at(bytes, field::PAYLOAD_LEN);
-        let total = payload_len.checked_add(HEADER_LEN as u64).ok_or(TableError::Truncated {
-            needed: u64::MAX,
-            found: bytes.len(),
-        })?;
+        let total = payload_len
+            .checked_add(HEADER_LEN as u64)
+            .ok_or(TableError::Truncated {
+                needed: u64::MAX,
+                found: bytes.len(),
+            })?;
         if (bytes.len() as u64) < total {
-            return Err(TableError::Truncated { needed: total, found: bytes.len() });
+            return Err(TableError::Truncated {
+                needed: total,
+                found: bytes.len(),
+            });
         }
         if (bytes.len() as u64) > total {
-            return Err(TableError::TrailingBytes { expected: total, found: bytes.len() });
+            return Err(TableError::TrailingBytes {
+                expected: total,
+                found: bytes.len(),
+            });
         }
         let payload = &bytes[HEADER_LEN..];
         let stored = u32_at(bytes, field::CRC);
@@ -331,22 +369,36 @@ impl<'a> Table<'a> {
         digest.update(payload);
         let computed = digest.finalize();
         if stored != computed {
-            return Err(TableError::Checksum { expected: stored, found: computed });
+            return Err(TableError::Checksum {
+                expected: stored,
+                found: computed,
+            });
         }
         let dtype_code = u16_at(bytes, field::DTYPE);
-        let dtype = DType::from_u16(dtype_code).ok_or(TableError::UnknownDtype { found: dtype_code })?;
+        let dtype =
+            DType::from_u16(dtype_code).ok_or(TableError::UnknownDtype { found: dtype_code })?;
         let ndim = u16_at(bytes, field::NDIM);
         if !(1..=4).contains(&ndim) {
-            return Err(TableError::BadDims { what: "ndim must be 1 to 4" });
+            return Err(TableError::BadDims {
+                what: "ndim must be 1 to 4",
+            });
         }
         let mut dims = [0u32; 4];
         for (i, d) in dims.iter_mut().enumerate() {
-            *d = u32_at(bytes, field::DIMS.start + 4 * i..field::DIMS.start + 4 * i + 4);
+            *d = u32_at(
+                bytes,
+                field::DIMS.start + 4 * i..field::DIMS.start + 4 * i + 4,
+            );
         }
         if dims[usize::from(ndim)..].iter().any(|&d| d != 0) {
-            return Err(TableError::BadDims { what: "dims past ndim must be 0" });
+            return Err(TableError::BadDims {
+                what: "dims past ndim must be 0",
+            });
         }
-        let dims = Dims { ndim: ndim as u8, dims };
+        let dims = Dims {
+            ndim: ndim as u8,
+            dims,
+        };
         let scale = f32::from_bits(u32_at(bytes, field::SCALE));
         let scale_ok = match dtype {
             DType::I8 => scale.is_finite() && scale > 0.0,
@@ -357,7 +409,10 @@ impl<'a> Table<'a> {
         }
         let mut params = [0u32; N_PARAMS];
         for (i, p) in params.iter_mut().enumerate() {
-            *p = u32_at(bytes, field::PARAMS.start + 4 * i..field::PARAMS.start + 4 * i + 4);
+            *p = u32_at(
+                bytes,
+                field::PARAMS.start + 4 * i..field::PARAMS.start + 4 * i + 4,
+            );
         }
         let header = TableHeader {
             kind: TableKind(u16_at(bytes, field::KIND)),
@@ -368,9 +423,14 @@ impl<'a> Table<'a> {
             model: u64_at(bytes, field::MODEL),
             params,
         };
-        let expected = header.payload_len().ok_or(TableError::BadDims { what: "element count overflows" })?;
+        let expected = header.payload_len().ok_or(TableError::BadDims {
+            what: "element count overflows",
+        })?;
         if expected != payload_len {
-            return Err(TableError::PayloadLen { expected, found: payload_len });
+            return Err(TableError::PayloadLen {
+                expected,
+                found: payload_len,
+            });
         }
         Ok(Table { header, payload })
     }
@@ -396,7 +456,10 @@ impl<'a> Table<'a> {
         if self.header.kind == kind {
             Ok(())
         } else {
-            Err(TableError::WrongKind { expected: kind, found: self.header.kind })
+            Err(TableError::WrongKind {
+                expected: kind,
+                found: self.header.kind,
+            })
         }
     }
 
@@ -404,7 +467,10 @@ impl<'a> Table<'a> {
     pub fn expect_dims(&self, dims: &[Option<u32>]) -> Result<(), TableError> {
         let found = self.header.dims;
         let ok = dims.len() == usize::from(found.ndim)
-            && dims.iter().zip(found.as_slice()).all(|(want, &got)| want.is_none_or(|w| w == got));
+            && dims
+                .iter()
+                .zip(found.as_slice())
+                .all(|(want, &got)| want.is_none_or(|w| w == got));
         if ok {
             Ok(())
         } else {
@@ -412,7 +478,10 @@ impl<'a> Table<'a> {
             for (slot, d) in e.iter_mut().zip(dims) {
                 *slot = d.unwrap_or(0);
             }
-            let expected = Dims { ndim: dims.len().min(4) as u8, dims: e };
+            let expected = Dims {
+                ndim: dims.len().min(4) as u8,
+                dims: e,
+            };
             Err(TableError::DimsMismatch { expected, found })
         }
     }
@@ -422,7 +491,11 @@ impl<'a> Table<'a> {
         if self.header.calibration == fingerprint {
             Ok(())
         } else {
-            Err(TableError::Mismatch { field: "calibration", expected: fingerprint, found: self.header.calibration })
+            Err(TableError::Mismatch {
+                field: "calibration",
+                expected: fingerprint,
+                found: self.header.calibration,
+            })
         }
     }
 
@@ -431,19 +504,29 @@ impl<'a> Table<'a> {
         if self.header.model == model_id {
             Ok(())
         } else {
-            Err(TableError::Mismatch { field: "model", expected: model_id, found: self.header.model })
+            Err(TableError::Mismatch {
+                field: "model",
+                expected: model_id,
+                found: self.header.model,
+            })
         }
     }
 
     fn view_check(&self, dtype: DType) -> Result<(), TableError> {
         if self.header.dtype != dtype {
-            return Err(TableError::DtypeMismatch { expected: dtype.name(), found: self.header.dtype.name() });
+            return Err(TableError::DtypeMismatch {
+                expected: dtype.name(),
+                found: self.header.dtype.name(),
+            });
         }
         if cfg!(target_endian = "big") && dtype.size() > 1 {
             return Err(TableError::BigEndian);
         }
         if (self.payload.as_ptr() as usize) % dtype.align() != 0 {
-            return Err(TableError::Misaligned { dtype: dtype.name(), align: dtype.align() });
+            return Err(TableError::Misaligned {
+                dtype: dtype.name(),
+                align: dtype.align(),
+            });
         }
         Ok(())
     }
@@ -511,24 +594,44 @@ pub const fn encoded_len(payload_len: usize) -> usize {
 
 /// Write a table into `out` (at least [`encoded_len`] bytes); returns the length written.
 /// `payload` must be the little-endian bytes of the header's dims and dtype.
-pub fn encode_into(header: &TableHeader, payload: &[u8], out: &mut [u8]) -> Result<usize, TableError> {
-    let expected = header.payload_len().ok_or(TableError::BadDims { what: "element count overflows" })?;
+pub fn encode_into(
+    header: &TableHeader,
+    payload: &[u8],
+    out: &mut [u8],
+) -> Result<usize, TableError> {
+    let expected = header.payload_len().ok_or(TableError::BadDims {
+        what: "element count overflows",
+    })?;
     if expected != payload.len() as u64 {
-        return Err(TableError::PayloadLen { expected, found: payload.len() as u64 });
+        return Err(TableError::PayloadLen {
+            expected,
+            found: payload.len() as u64,
+        });
     }
     let scale_ok = match header.dtype {
         DType::I8 => header.scale.is_finite() && header.scale > 0.0,
         _ => header.scale == 1.0,
     };
     if !scale_ok {
-        return Err(TableError::BadScale { found: header.scale });
+        return Err(TableError::BadScale {
+            found: header.scale,
+        });
     }
-    if !(1..=4).contains(&header.dims.ndim) || header.dims.dims[usize::from(header.dims.ndim)..].iter().any(|&d| d != 0) {
-        return Err(TableError::BadDims { what: "ndim must be 1 to 4 and dims past ndim 0" });
+    if !(1..=4).contains(&header.dims.ndim)
+        || header.dims.dims[usize::from(header.dims.ndim)..]
+            .iter()
+            .any(|&d| d != 0)
+    {
+        return Err(TableError::BadDims {
+            what: "ndim must be 1 to 4 and dims past ndim 0",
+        });
     }
     let total = encoded_len(payload.len());
     let Some(out) = out.get_mut(..total) else {
-        return Err(TableError::OutputLen { expected: total, found: out.len() });
+        return Err(TableError::OutputLen {
+            expected: total,
+            found: out.len(),
+        });
     };
     let (h, p) = out.split_at_mut(HEADER_LEN);
     h.fill(0);
@@ -538,7 +641,8 @@ pub fn encode_into(header: &TableHeader, payload: &[u8], out: &mut [u8]) -> Resu
     h[field::DTYPE].copy_from_slice(&(header.dtype as u16).to_le_bytes());
     h[field::NDIM].copy_from_slice(&u16::from(header.dims.ndim).to_le_bytes());
     for (i, d) in header.dims.dims.iter().enumerate() {
-        h[field::DIMS.start + 4 * i..field::DIMS.start + 4 * i + 4].copy_from_slice(&d.to_le_bytes());
+        h[field::DIMS.start + 4 * i..field::DIMS.start + 4 * i + 4]
+            .copy_from_slice(&d.to_le_bytes());
     }
     h[field::CALIBRATION].copy_from_slice(&header.calibration.to_le_bytes());
     h[field::MODEL].copy_from_slice(&header.model.to_le_bytes());
@@ -546,7 +650,8 @@ pub fn encode_into(header: &TableHeader, payload: &[u8], out: &mut [u8]) -> Resu
     h[field::PAYLOAD_OFFSET].copy_from_slice(&(HEADER_LEN as u32).to_le_bytes());
     h[field::PAYLOAD_LEN].copy_from_slice(&(payload.len() as u64).to_le_bytes());
     for (i, v) in header.params.iter().enumerate() {
-        h[field::PARAMS.start + 4 * i..field::PARAMS.start + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
+        h[field::PARAMS.start + 4 * i..field::PARAMS.start + 4 * i + 4]
+            .copy_from_slice(&v.to_le_bytes());
     }
     p.copy_from_slice(payload);
     let mut digest = CRC32.digest();
@@ -579,7 +684,7 @@ pub fn u16_payload(v: &[u16]) -> Vec<u8> {
 /// Little-endian payload bytes of remap entries (std).
 #[cfg(feature = "std")]
 pub fn remap_payload(v: &[RemapEntry]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(v.len() * core::mem::size_of::<RemapEntry>());
+    let mut out = Vec::with_capacity(core::mem::size_of_val(v));
     for e in v {
         out.extend_from_slice(&e.x.to_le_bytes());
         out.extend_from_slice(&e.y.to_le_bytes());
@@ -604,7 +709,8 @@ pub struct Aligned64<B: ?Sized>(pub B);
 #[macro_export]
 macro_rules! include_table {
     ($path:expr) => {{
-        static ALIGNED: &$crate::table::Aligned64<[u8]> = &$crate::table::Aligned64(*include_bytes!($path));
+        static ALIGNED: &$crate::table::Aligned64<[u8]> =
+            &$crate::table::Aligned64(*include_bytes!($path));
         &ALIGNED.0
     }};
 }
@@ -622,7 +728,10 @@ pub struct TableFile {
 #[derive(Debug, thiserror::Error)]
 pub enum TableFileError {
     #[error("{file}: cannot read: {source}")]
-    Io { file: String, source: std::io::Error },
+    Io {
+        file: String,
+        source: std::io::Error,
+    },
     #[error("{file}: {source}")]
     Table { file: String, source: TableError },
 }
@@ -632,12 +741,20 @@ impl TableFile {
     pub fn open(path: impl AsRef<std::path::Path>) -> Result<TableFile, TableFileError> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let f = std::fs::File::open(path).map_err(|source| TableFileError::Io { file: file.clone(), source })?;
+        let f = std::fs::File::open(path).map_err(|source| TableFileError::Io {
+            file: file.clone(),
+            source,
+        })?;
         // SAFETY: the mapping is read-only; the tools write tables by rename, and the
         // device never modifies them while mapped (a file truncated underneath would
         // fault, which is the documented risk of mmap).
-        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|source| TableFileError::Io { file: file.clone(), source })?;
-        let header = *Table::parse(&map).map_err(|source| TableFileError::Table { file, source })?.header();
+        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|source| TableFileError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let header = *Table::parse(&map)
+            .map_err(|source| TableFileError::Table { file, source })?
+            .header();
         Ok(TableFile { map, header })
     }
 
@@ -647,7 +764,10 @@ impl TableFile {
 
     /// The checked view (no re-validation).
     pub fn table(&self) -> Table<'_> {
-        Table { header: self.header, payload: self.map.get(HEADER_LEN..).unwrap_or(&[]) }
+        Table {
+            header: self.header,
+            payload: self.map.get(HEADER_LEN..).unwrap_or(&[]),
+        }
     }
 }
 
@@ -717,7 +837,9 @@ mod tests {
     struct Buf([u8; 256]);
 
     fn sample(buf: &mut Buf) -> usize {
-        let payload: Vec<u8> = (0..24u32).flat_map(|i| (i as f32 * 0.5).to_le_bytes()).collect();
+        let payload: Vec<u8> = (0..24u32)
+            .flat_map(|i| (i as f32 * 0.5).to_le_bytes())
+            .collect();
         encode_into(&header(DType::F32, &[4, 6]), &payload, &mut buf.0).unwrap()
     }
 
@@ -732,15 +854,31 @@ mod tests {
         let v = t.as_f32().unwrap();
         assert_eq!(v.len(), 24);
         assert_eq!(v[5], 2.5);
-        assert!(matches!(t.as_u16(), Err(TableError::DtypeMismatch { expected: "u16", found: "f32" })));
+        assert!(matches!(
+            t.as_u16(),
+            Err(TableError::DtypeMismatch {
+                expected: "u16",
+                found: "f32"
+            })
+        ));
         t.expect_kind(TableKind::EPE).unwrap();
-        assert!(matches!(t.expect_kind(TableKind::REMAP), Err(TableError::WrongKind { .. })));
+        assert!(matches!(
+            t.expect_kind(TableKind::REMAP),
+            Err(TableError::WrongKind { .. })
+        ));
         t.expect_dims(&[Some(4), None]).unwrap();
-        assert!(matches!(t.expect_dims(&[Some(4), Some(7)]), Err(TableError::DimsMismatch { .. })));
+        assert!(matches!(
+            t.expect_dims(&[Some(4), Some(7)]),
+            Err(TableError::DimsMismatch { .. })
+        ));
         t.expect_calibration(0x1122_3344_5566_7788).unwrap();
         assert_eq!(
             t.expect_model(1),
-            Err(TableError::Mismatch { field: "model", expected: 1, found: 0x99aa_bbcc_ddee_ff00 })
+            Err(TableError::Mismatch {
+                field: "model",
+                expected: 1,
+                found: 0x99aa_bbcc_ddee_ff00
+            })
         );
         // CRC is zlib's crc32 (reference value of "123456789").
         assert_eq!(CRC32.checksum(b"123456789"), 0xcbf4_3926);
@@ -755,7 +893,10 @@ mod tests {
         let mut off = Off([0; 512]);
         off.0[1..1 + n].copy_from_slice(&buf.0[..n]);
         let t = Table::parse(&off.0[1..1 + n]).unwrap();
-        assert!(matches!(t.as_f32(), Err(TableError::Misaligned { align: 4, .. })));
+        assert!(matches!(
+            t.as_f32(),
+            Err(TableError::Misaligned { align: 4, .. })
+        ));
     }
 
     #[test]
@@ -765,7 +906,10 @@ mod tests {
         for len in 0..n {
             assert!(Table::parse(&buf.0[..len]).is_err(), "len {len}");
         }
-        assert!(matches!(Table::parse(&buf.0[..n + 1]), Err(TableError::TrailingBytes { .. })));
+        assert!(matches!(
+            Table::parse(&buf.0[..n + 1]),
+            Err(TableError::TrailingBytes { .. })
+        ));
     }
 
     #[test]

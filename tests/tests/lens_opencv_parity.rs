@@ -13,7 +13,11 @@ fn golden() -> Value {
 }
 
 fn nums(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 fn rows(v: &Value) -> Vec<Vec<f64>> {
@@ -23,7 +27,10 @@ fn rows(v: &Value) -> Vec<Vec<f64>> {
 fn lens_of(case: &Value) -> Lens {
     let k = nums(&case["K"]);
     let d = nums(&case["D"]);
-    Lens::KannalaBrandt(KannalaBrandt::from_opencv(k[0], k[4], k[2], k[5], [d[0], d[1], d[2], d[3]], 180.0).unwrap())
+    Lens::KannalaBrandt(
+        KannalaBrandt::from_opencv(k[0], k[4], k[2], k[5], [d[0], d[1], d[2], d[3]], 180.0)
+            .unwrap(),
+    )
 }
 
 fn angle(a: DVec3, b: DVec3) -> f64 {
@@ -38,7 +45,9 @@ fn project_matches_cv_fisheye_project_points() {
     for case in g["cases"].as_array().unwrap() {
         let lens = lens_of(case);
         for (ray, px) in rows(&case["rays"]).iter().zip(rows(&case["pixels"])) {
-            let ours = lens.project_f64(DVec3::new(ray[0], ray[1], ray[2])).unwrap();
+            let ours = lens
+                .project_f64(DVec3::new(ray[0], ray[1], ray[2]))
+                .unwrap();
             // OpenCV's pixel origin is the centre of the top-left pixel.
             let err = (ours - DVec2::new(px[0] + 0.5, px[1] + 0.5)).length();
             worst = worst.max(err);
@@ -57,7 +66,10 @@ fn unproject_matches_cv_fisheye_undistort_points() {
     let mut worst_px: f64 = 0.0;
     for case in g["cases"].as_array().unwrap() {
         let lens = lens_of(case);
-        for (px, und) in rows(&case["undistort_pixels"]).iter().zip(rows(&case["undistorted"])) {
+        for (px, und) in rows(&case["undistort_pixels"])
+            .iter()
+            .zip(rows(&case["undistorted"]))
+        {
             let p = DVec2::new(px[0] + 0.5, px[1] + 0.5);
             let ours = lens.unproject_f64(p).unwrap();
             let cv = DVec3::new(und[0], und[1], 1.0).normalize();
@@ -67,8 +79,14 @@ fn unproject_matches_cv_fisheye_undistort_points() {
         }
     }
     println!("worst |ours - cv2.fisheye.undistortPoints| = {worst_rad:.3e} rad, {worst_px:.3e} px");
-    assert!(worst_rad <= 1e-6, "worst undistortion difference {worst_rad} rad");
-    assert!(worst_px <= 1e-3, "worst undistortion difference {worst_px} px");
+    assert!(
+        worst_rad <= 1e-6,
+        "worst undistortion difference {worst_rad} rad"
+    );
+    assert!(
+        worst_px <= 1e-3,
+        "worst undistortion difference {worst_px} px"
+    );
 }
 
 #[test]
@@ -78,12 +96,19 @@ fn yaml_from_cv_filestorage_imports_exactly() {
     let calib = file::load(f2m_tests::golden("opencv_fisheye_calib.yaml")).unwrap();
     assert_eq!(u64::from(calib.width_px), case["width"].as_u64().unwrap());
     assert_eq!(u64::from(calib.height_px), case["height"].as_u64().unwrap());
-    let Lens::KannalaBrandt(kb) = &calib.lens else { panic!("expected a Kannala-Brandt lens") };
+    let Lens::KannalaBrandt(kb) = &calib.lens else {
+        panic!("expected a Kannala-Brandt lens")
+    };
     let k = nums(&case["K"]);
     let d = nums(&case["D"]);
     // FileStorage prints 17 significant digits: equal to the JSON's doubles within an ulp or so.
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * b.abs().max(1.0);
-    for (a, b) in [(kb.fx_px, k[0]), (kb.fy_px, k[4]), (kb.cx_px, k[2] + 0.5), (kb.cy_px, k[5] + 0.5)] {
+    for (a, b) in [
+        (kb.fx_px, k[0]),
+        (kb.fy_px, k[4]),
+        (kb.cx_px, k[2] + 0.5),
+        (kb.cy_px, k[5] + 0.5),
+    ] {
         assert!(close(a, b), "{a} vs {b}");
     }
     for (a, b) in kb.k.iter().zip(&d) {
@@ -100,7 +125,12 @@ fn yaml_from_cv_filestorage_imports_exactly() {
 #[test]
 fn round_trip_across_the_fov_for_every_model() {
     let root = f2m_tests::workspace_root().join("calib");
-    let files = ["default.toml", "kannala_brandt_example.toml", "headset_opencv.toml", "headset_ocam.toml"];
+    let files = [
+        "default.toml",
+        "kannala_brandt_example.toml",
+        "headset_opencv.toml",
+        "headset_ocam.toml",
+    ];
     let mut models = Vec::new();
     for f in files {
         let calib: Calibration = file::load(root.join(f)).unwrap_or_else(|e| panic!("{e}"));
@@ -112,13 +142,24 @@ fn round_trip_across_the_fov_for_every_model() {
             for j in 0..36 {
                 let az = std::f64::consts::TAU * f64::from(j) / 36.0 + 0.01;
                 let ray = DVec3::new(theta.sin() * az.cos(), theta.sin() * az.sin(), theta.cos());
-                let px: Vec2 = lens.project(ray.as_vec3()).unwrap_or_else(|| panic!("{f}: theta {theta}"));
-                let back: Vec3 = lens.unproject(px).unwrap_or_else(|| panic!("{f}: theta {theta} px {px}"));
+                let px: Vec2 = lens
+                    .project(ray.as_vec3())
+                    .unwrap_or_else(|| panic!("{f}: theta {theta}"));
+                let back: Vec3 = lens
+                    .unproject(px)
+                    .unwrap_or_else(|| panic!("{f}: theta {theta} px {px}"));
                 worst = worst.max(angle(ray, back.as_dvec3()));
             }
         }
-        println!("{f} ({}): worst f32 round trip {worst:.3e} rad", lens.model_name());
-        assert!(worst <= 1e-6, "{f} ({}): worst round trip {worst} rad", lens.model_name());
+        println!(
+            "{f} ({}): worst f32 round trip {worst:.3e} rad",
+            lens.model_name()
+        );
+        assert!(
+            worst <= 1e-6,
+            "{f} ({}): worst round trip {worst} rad",
+            lens.model_name()
+        );
         // Past the range there is no pixel.
         let beyond = DVec3::new((max + 1e-3).sin(), 0.0, (max + 1e-3).cos());
         assert!(lens.project_f64(beyond).is_none(), "{f}");

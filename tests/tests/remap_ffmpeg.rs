@@ -22,10 +22,16 @@ fn remap(spec: EquirectSpec) -> Vec<u8> {
     let lens = Lens::Equidistant(Equidistant::ffmpeg(N, 180.0).unwrap());
     let calib = Calibration::new(N, N, lens, Mount::IDENTITY).unwrap();
     let table = RemapTable::build(&calib, &spec).unwrap();
-    let layout = FrameLayout { pixel_format: PixelFormat::Rgb24, width_px: N, height_px: N, stride_bytes: N * 3 };
+    let layout = FrameLayout {
+        pixel_format: PixelFormat::Rgb24,
+        width_px: N,
+        height_px: N,
+        stride_bytes: N * 3,
+    };
     let mut r = Remapper::new(table, layout).unwrap();
     let mut out = vec![0u8; r.rgb8_len()];
-    r.remap_rgb8(&read("ffmpeg_fisheye_in.rgb"), &mut out).unwrap();
+    r.remap_rgb8(&read("ffmpeg_fisheye_in.rgb"), &mut out)
+        .unwrap();
     out
 }
 
@@ -46,7 +52,12 @@ fn mad_inside(a: &[u8], b: &[u8], w: usize, h: usize) -> f64 {
 
 #[test]
 fn matches_ffmpeg_v360() {
-    let spec = EquirectSpec { width_px: N, height_px: N, fov_h_deg: 180.0, fov_v_deg: 180.0 };
+    let spec = EquirectSpec {
+        width_px: N,
+        height_px: N,
+        fov_h_deg: 180.0,
+        fov_v_deg: 180.0,
+    };
     let ours = remap(spec);
     let ff = read("ffmpeg_equirect_out.rgb");
     let mad = mad_inside(&ours, &ff, N as usize, N as usize);
@@ -57,7 +68,12 @@ fn matches_ffmpeg_v360() {
 #[test]
 fn flipped_or_shifted_orientation_would_fail() {
     // The comparison can fail: a mirrored or half-pixel-shifted geometry is far off.
-    let spec = EquirectSpec { width_px: N, height_px: N, fov_h_deg: 180.0, fov_v_deg: 180.0 };
+    let spec = EquirectSpec {
+        width_px: N,
+        height_px: N,
+        fov_h_deg: 180.0,
+        fov_v_deg: 180.0,
+    };
     let ours = remap(spec);
     let ff = read("ffmpeg_equirect_out.rgb");
     let w = N as usize;
@@ -70,6 +86,10 @@ fn flipped_or_shifted_orientation_would_fail() {
         }
     }
     assert!(mad_inside(&mirrored, &ff, w, w) > 20.0);
-    let wider = remap(EquirectSpec { fov_h_deg: 190.0, fov_v_deg: 190.0f64.min(180.0), ..spec });
+    let wider = remap(EquirectSpec {
+        fov_h_deg: 190.0,
+        fov_v_deg: 190.0f64.min(180.0),
+        ..spec
+    });
     assert!(mad_inside(&wider, &ff, w, w) > 3.0 * mad_inside(&ours, &ff, w, w));
 }

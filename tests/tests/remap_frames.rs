@@ -8,7 +8,9 @@ use std::cell::Cell;
 
 use f2m_runtime::frame::{to_rgb8, FrameLayout, PixelFormat};
 use f2m_runtime::lens::{Calibration, Equidistant, Lens, Mount};
-use f2m_runtime::remap::{EquirectSpec, FrameError, RemapEntry, RemapTable, Remapper, IMAGENET_MEAN, IMAGENET_STD};
+use f2m_runtime::remap::{
+    EquirectSpec, FrameError, RemapEntry, RemapTable, Remapper, IMAGENET_MEAN, IMAGENET_STD,
+};
 
 struct Counting;
 
@@ -37,15 +39,31 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-const SPEC: EquirectSpec = EquirectSpec { width_px: 40, height_px: 36, fov_h_deg: 180.0, fov_v_deg: 170.0 };
+const SPEC: EquirectSpec = EquirectSpec {
+    width_px: 40,
+    height_px: 36,
+    fov_h_deg: 180.0,
+    fov_v_deg: 170.0,
+};
 
 /// Wider than the 190-degree lens: the sides of the equirect get the fill colour.
-const WIDE: EquirectSpec = EquirectSpec { width_px: 60, height_px: 30, fov_h_deg: 300.0, fov_v_deg: 170.0 };
+const WIDE: EquirectSpec = EquirectSpec {
+    width_px: 60,
+    height_px: 30,
+    fov_h_deg: 300.0,
+    fov_v_deg: 170.0,
+};
 
 fn table_for(w: u32, h: u32, spec: &EquirectSpec) -> RemapTable<Vec<RemapEntry>> {
     let f = f64::from(h) * 0.5 / 95f64.to_radians();
-    let lens = Lens::Equidistant(Equidistant::new(f, f64::from(w) * 0.5, f64::from(h) * 0.5, 190.0).unwrap());
-    RemapTable::build(&Calibration::new(w, h, lens, Mount::IDENTITY).unwrap(), spec).unwrap()
+    let lens = Lens::Equidistant(
+        Equidistant::new(f, f64::from(w) * 0.5, f64::from(h) * 0.5, 190.0).unwrap(),
+    );
+    RemapTable::build(
+        &Calibration::new(w, h, lens, Mount::IDENTITY).unwrap(),
+        spec,
+    )
+    .unwrap()
 }
 
 fn table(w: u32, h: u32) -> RemapTable<Vec<RemapEntry>> {
@@ -53,7 +71,12 @@ fn table(w: u32, h: u32) -> RemapTable<Vec<RemapEntry>> {
 }
 
 fn layout(f: PixelFormat, w: u32, h: u32, stride: u32) -> FrameLayout {
-    FrameLayout { pixel_format: f, width_px: w, height_px: h, stride_bytes: stride }
+    FrameLayout {
+        pixel_format: f,
+        width_px: w,
+        height_px: h,
+        stride_bytes: stride,
+    }
 }
 
 /// Smooth test content (no clamping in YUV -> RGB), `stride` >= row bytes.
@@ -63,7 +86,11 @@ fn yuyv_frame(w: u32, h: u32, stride: u32) -> Vec<u8> {
         for x in 0..w {
             let i = (y * stride + x * 2) as usize;
             v[i] = (60 + (x * 3 + y * 2) % 120) as u8;
-            v[i + 1] = if x % 2 == 0 { (110 + (y * 5) % 40) as u8 } else { (115 + (x * 2) % 30) as u8 };
+            v[i + 1] = if x % 2 == 0 {
+                (110 + (y * 5) % 40) as u8
+            } else {
+                (115 + (x * 2) % 30) as u8
+            };
         }
     }
     v
@@ -83,7 +110,11 @@ fn remap_rgb8(t: RemapTable<Vec<RemapEntry>>, l: FrameLayout, payload: &[u8]) ->
 }
 
 fn max_diff(a: &[u8], b: &[u8]) -> u8 {
-    a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap_or(0)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| x.abs_diff(*y))
+        .max()
+        .unwrap_or(0)
 }
 
 #[test]
@@ -95,7 +126,11 @@ fn yuyv_with_padding_equals_remapping_its_rgb() {
     let via_yuyv = remap_rgb8(table(w, h), ly, &yuyv);
     let via_rgb = remap_rgb8(table(w, h), layout(PixelFormat::Rgb24, w, h, w * 3), &rgb);
     // Interpolate-then-convert vs convert-then-interpolate: equal up to rounding.
-    assert!(max_diff(&via_yuyv, &via_rgb) <= 2, "max diff {}", max_diff(&via_yuyv, &via_rgb));
+    assert!(
+        max_diff(&via_yuyv, &via_rgb) <= 2,
+        "max diff {}",
+        max_diff(&via_yuyv, &via_rgb)
+    );
 }
 
 #[test]
@@ -114,7 +149,11 @@ fn mjpeg_equals_remapping_the_decoded_image() {
     let lj = layout(PixelFormat::Mjpeg, 48, 32, 0);
     let rgb = rgb_of(&lj, &jpg);
     let a = remap_rgb8(table(48, 32), lj, &jpg);
-    let b = remap_rgb8(table(48, 32), layout(PixelFormat::Rgb24, 48, 32, 48 * 3), &rgb);
+    let b = remap_rgb8(
+        table(48, 32),
+        layout(PixelFormat::Rgb24, 48, 32, 48 * 3),
+        &rgb,
+    );
     assert_eq!(a, b);
     // A JPEG of another size than the calibration's is an error naming both sizes.
     let lbig = layout(PixelFormat::Mjpeg, 48, 40, 0);
@@ -130,7 +169,9 @@ fn tensor_is_the_normalised_image() {
     let (w, h) = (64u32, 48u32);
     let yuyv = yuyv_frame(w, h, w * 2);
     let l = layout(PixelFormat::Yuyv, w, h, w * 2);
-    let mut r = Remapper::new(table_for(w, h, &WIDE), l).unwrap().with_fill_rgb([255, 0, 128]);
+    let mut r = Remapper::new(table_for(w, h, &WIDE), l)
+        .unwrap()
+        .with_fill_rgb([255, 0, 128]);
     let mut rgb8 = vec![0u8; r.rgb8_len()];
     r.remap_rgb8(&yuyv, &mut rgb8).unwrap();
     let mut tensor = vec![0f32; r.tensor_len()];
@@ -146,7 +187,10 @@ fn tensor_is_the_normalised_image() {
                 (f32::from(rgb8[p * 3 + c]) / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]
             };
             // rgb8 is rounded to whole levels: half a level of slack.
-            assert!((x - want).abs() <= 0.5 / 255.0 / IMAGENET_STD[c] + 1e-5, "pixel {p} channel {c}: {x} vs {want}");
+            assert!(
+                (x - want).abs() <= 0.5 / 255.0 / IMAGENET_STD[c] + 1e-5,
+                "pixel {p} channel {c}: {x} vs {want}"
+            );
         }
         filled += usize::from(e.is_invalid());
     }
@@ -156,17 +200,29 @@ fn tensor_is_the_normalised_image() {
 #[test]
 fn disagreeing_frames_are_errors_naming_expected_and_found() {
     let t = table(64, 48);
-    let e = Remapper::new(t.clone(), layout(PixelFormat::Yuyv, 640, 480, 1280)).err().unwrap().to_string();
+    let e = Remapper::new(t.clone(), layout(PixelFormat::Yuyv, 640, 480, 1280))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("64 x 48") && e.contains("640 x 480"), "{e}");
     let mut r = Remapper::new(t, layout(PixelFormat::Yuyv, 64, 48, 128)).unwrap();
     let mut out = vec![0f32; r.tensor_len()];
     let e = r.remap_tensor(&vec![0u8; 128 * 47], &mut out).unwrap_err();
     assert!(matches!(e, FrameError::Layout(_)), "{e}");
     let s = e.to_string();
-    assert!(s.contains(&(128 * 48).to_string()) && s.contains(&(128 * 47).to_string()), "{s}");
-    let e = r.check_layout(&layout(PixelFormat::Grey, 64, 48, 64)).unwrap_err().to_string();
+    assert!(
+        s.contains(&(128 * 48).to_string()) && s.contains(&(128 * 47).to_string()),
+        "{s}"
+    );
+    let e = r
+        .check_layout(&layout(PixelFormat::Grey, 64, 48, 64))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("YUYV") && e.contains("GREY"), "{e}");
-    let e = r.remap_tensor(&vec![0u8; 128 * 48], &mut out[1..]).unwrap_err().to_string();
+    let e = r
+        .remap_tensor(&vec![0u8; 128 * 48], &mut out[1..])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains(&(3 * SPEC.len()).to_string()), "{e}");
 }
 
@@ -188,6 +244,11 @@ fn raw_formats_allocate_nothing_per_frame() {
             r.remap_rgb8(&payload, &mut rgb).unwrap();
         }
         let after = ALLOCS.with(Cell::get);
-        assert_eq!(after - before, 0, "{format}: {} allocations in 100 frames", after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "{format}: {} allocations in 100 frames",
+            after - before
+        );
     }
 }

@@ -1,6 +1,6 @@
 //! SMPL parity against the `smplx` package: `tests/golden/smpl_parity.npz` holds smplx's
-//! `lbs` output for the committed `models/body/open_body.npz` (see the golden's
-//! generator under `models/body/`). For every parameter set, the joint decoder's joints
+//! `lbs` output for the committed `models/body/open_body.npz` (generator:
+//! `tests/peers/smplx/make_golden.py`). For every parameter set, the joint decoder's joints
 //! and the full skinning's joints and vertices must match to 1e-5 m, with the rotations
 //! built by the runtime's own Rodrigues.
 

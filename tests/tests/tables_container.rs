@@ -34,20 +34,33 @@ fn included_tables_are_aligned_and_checked() {
     let view = RemapTable::from_table(&remap).unwrap();
     assert_eq!(view.src_size(), (256, 256));
     assert_eq!(view.out_size(), (32, 32));
-    assert!(view.entries().iter().all(|e| e.x != INVALID_COORD), "a 190-degree lens sees the whole hemisphere");
+    assert!(
+        view.entries().iter().all(|e| e.x != INVALID_COORD),
+        "a 190-degree lens sees the whole hemisphere"
+    );
     let idx = Table::parse(EPE_INDEX).unwrap();
     assert_eq!(epe::index_from_table(&idx).unwrap().len(), 16);
     let t = Table::parse(EPE).unwrap();
     assert_eq!(epe::tensor_from_table(&t, 16, 8).unwrap().len(), 128);
-    assert_eq!(t.header().calibration, 0, "EPE tables do not depend on the lens");
+    assert_eq!(
+        t.header().calibration,
+        0,
+        "EPE tables do not depend on the lens"
+    );
 }
 
 #[test]
 fn committed_tables_equal_a_fresh_build() {
     let (calib, meta) = inputs();
     let spec = meta.equirect_spec();
-    let remap = RemapTable::build(&calib, &spec).unwrap().to_table_bytes(&spec, calib.fingerprint(), meta.model_id).unwrap();
-    assert!(remap == REMAP, "remap.f2mt differs from a fresh build: regenerate it with `f2m tables`");
+    let remap = RemapTable::build(&calib, &spec)
+        .unwrap()
+        .to_table_bytes(&spec, calib.fingerprint(), meta.model_id)
+        .unwrap();
+    assert!(
+        remap == REMAP,
+        "remap.f2mt differs from a fresh build: regenerate it with `f2m tables`"
+    );
     let index = EpeIndex::build(&meta.epe_spec()).unwrap();
     assert!(index.to_table_bytes(meta.model_id).unwrap() == EPE_INDEX);
     let tensor = index.gather(&meta.epe_table, 8).unwrap();
@@ -63,7 +76,16 @@ fn mapped_tables_refuse_another_calibration() {
     assert!(RemapTable::from_table(&t).is_ok());
     let other = file::load(root.join("calib/kannala_brandt_example.toml")).unwrap();
     let e = t.expect_calibration(other.fingerprint()).unwrap_err();
-    assert!(matches!(e, TableError::Mismatch { field: "calibration", .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            TableError::Mismatch {
+                field: "calibration",
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("calibration"));
     // A damaged file is an error naming it.
     let dir = std::env::temp_dir().join(format!("f2m-tables-{}", std::process::id()));

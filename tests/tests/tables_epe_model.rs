@@ -8,7 +8,10 @@ use f2m_runtime::remap::EquirectSpec;
 use f2m_runtime::table::{Fnv1a64, Table, TableError, TableKind};
 
 fn fixture(name: &str) -> std::path::PathBuf {
-    f2m_tests::workspace_root().join("tests").join("fixtures").join(name)
+    f2m_tests::workspace_root()
+        .join("tests")
+        .join("fixtures")
+        .join(name)
 }
 
 /// A `.npy` of little-endian u32 (format 1.0 or 2.0), as numpy writes it.
@@ -21,37 +24,67 @@ fn npy_u32(path: &std::path::Path) -> Vec<u32> {
         (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12)
     };
     let header = std::str::from_utf8(&b[start..start + hlen]).unwrap();
-    assert!(header.contains("'<u4'") && header.contains("False"), "{header}");
-    b[start + hlen..].chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    assert!(
+        header.contains("'<u4'") && header.contains("False"),
+        "{header}"
+    );
+    b[start + hlen..]
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 #[test]
 fn index_matches_the_training_code_bit_for_bit() {
     for (variant, size, patch) in [("edge", 128, 4), ("paper", 224, 2)] {
-        let golden = npy_u32(&f2m_tests::models(&format!("fish2mesh/golden/epe_index_{variant}.npy")));
+        let golden = npy_u32(&f2m_tests::models(&format!(
+            "fish2mesh/golden/epe_index_{variant}.npy"
+        )));
         let spec = EpeSpec {
-            equirect: EquirectSpec { width_px: size, height_px: size, fov_h_deg: 180.0, fov_v_deg: 180.0 },
+            equirect: EquirectSpec {
+                width_px: size,
+                height_px: size,
+                fov_h_deg: 180.0,
+                fov_v_deg: 180.0,
+            },
             patch_px: patch,
             bins: 16,
         };
         let ours = EpeIndex::build(&spec).unwrap();
         assert_eq!(ours.index.len(), golden.len(), "{variant}");
-        let differ = ours.index.iter().zip(&golden).filter(|(a, b)| u32::from(**a) != **b).count();
-        assert_eq!(differ, 0, "{variant}: {differ} tokens differ from models/fish2mesh/epe.py");
+        let differ = ours
+            .index
+            .iter()
+            .zip(&golden)
+            .filter(|(a, b)| u32::from(**a) != **b)
+            .count();
+        assert_eq!(
+            differ, 0,
+            "{variant}: {differ} tokens differ from models/fish2mesh/epe.py"
+        );
     }
 }
 
 #[test]
 fn tiny_sphere_model_meta_and_tables() {
     let m = ModelMeta::from_onnx(fixture("tiny_sphere.onnx")).unwrap();
-    assert_eq!((m.input_h, m.input_w, m.patch, m.fov_h_deg, m.fov_v_deg), (32, 32, 8, 180.0, 180.0));
+    assert_eq!(
+        (m.input_h, m.input_w, m.patch, m.fov_h_deg, m.fov_v_deg),
+        (32, 32, 8, 180.0, 180.0)
+    );
     assert_eq!((m.epe, m.epe_bins, m.epe_dim), (EpeKind::Sphere, 4, 8));
-    assert_eq!(m.inputs.iter().map(|i| i.name.as_str()).collect::<Vec<_>>(), ["image", "epe"]);
+    assert_eq!(
+        m.inputs.iter().map(|i| i.name.as_str()).collect::<Vec<_>>(),
+        ["image", "epe"]
+    );
     assert_eq!(m.outputs[0].shape, vec![Some(1), Some(157)]);
     // The table as tests/fixtures/make_tiny_onnx.py writes it.
     for (k, &x) in m.epe_table.iter().enumerate() {
         let want = ((0.37 * k as f64).sin() * 0.5 + 0.01 * k as f64) as f32;
-        assert!((x - want).abs() <= 1e-6, "table[{k}] = {x}, expected {want}");
+        assert!(
+            (x - want).abs() <= 1e-6,
+            "table[{k}] = {x}, expected {want}"
+        );
     }
     // The model id as docs/tables.md defines it.
     let mut h = Fnv1a64::new();
@@ -82,7 +115,10 @@ fn tiny_sphere_model_meta_and_tables() {
     let tensor = index.gather(&m.epe_table, 8).unwrap();
     assert_eq!(tensor.len(), 16 * 8);
     for (t, &i) in index.index.iter().enumerate() {
-        assert_eq!(&tensor[t * 8..t * 8 + 8], &m.epe_table[usize::from(i) * 8..usize::from(i) * 8 + 8]);
+        assert_eq!(
+            &tensor[t * 8..t * 8 + 8],
+            &m.epe_table[usize::from(i) * 8..usize::from(i) * 8 + 8]
+        );
     }
     let bytes = epe::tensor_table_bytes(&m.epe_spec(), &tensor, 8, m.model_id).unwrap();
     let table = Table::parse(&bytes).unwrap();
@@ -91,14 +127,21 @@ fn tiny_sphere_model_meta_and_tables() {
     let other = ModelMeta::from_onnx(fixture("tiny_learned2d.onnx")).unwrap();
     assert_eq!(
         table.expect_model(other.model_id),
-        Err(TableError::Mismatch { field: "model", expected: other.model_id, found: m.model_id })
+        Err(TableError::Mismatch {
+            field: "model",
+            expected: other.model_id,
+            found: m.model_id
+        })
     );
     let ibytes = index.to_table_bytes(m.model_id).unwrap();
     let it = Table::parse(&ibytes).unwrap();
     assert_eq!(it.kind(), TableKind::EPE_INDEX);
     assert_eq!(epe::index_from_table(&it).unwrap(), &index.index[..]);
     assert_eq!(it.header().params[..4], [4, 8, 4, 4]);
-    assert!(matches!(epe::index_from_table(&table), Err(epe::EpeError::Table(TableError::WrongKind { .. }))));
+    assert!(matches!(
+        epe::index_from_table(&table),
+        Err(epe::EpeError::Table(TableError::WrongKind { .. }))
+    ));
 }
 
 #[test]

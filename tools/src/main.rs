@@ -38,6 +38,10 @@ enum Cmd {
     Equirect(cmd::equirect::Args),
     /// Run a recording through the device pipeline: poses, overlays, latency, accuracy.
     Replay(cmd::replay::Args),
+    /// Per-stage latency of the pipeline on a recording: percentiles, fps, drops, jitter.
+    Profile(cmd::profile::Args),
+    /// Accuracy against ground truth: MPJPE, PA-MPJPE, MPVPE, PA-MPVPE, per joint, by visibility.
+    Eval(cmd::eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +55,8 @@ fn main() -> ExitCode {
         Cmd::Tables(a) => cmd::tables::run(a),
         Cmd::Equirect(a) => cmd::equirect::run(a),
         Cmd::Replay(a) => cmd::replay::run(a),
+        Cmd::Profile(a) => cmd::profile::run(a),
+        Cmd::Eval(a) => cmd::eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

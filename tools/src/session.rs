@@ -56,10 +56,14 @@ pub fn load_decoder(body: &Path) -> Result<JointDecoder> {
     Ok(JointDecoder::from_body(&model))
 }
 
-/// Use `tables` only when its remap table was made for this calibration.
-fn tables_for(tables: &Path, calib: &Calibration) -> Option<PathBuf> {
-    let f = TableFile::open(tables.join("remap.f2mt")).ok()?;
-    (f.header().calibration == calib.fingerprint()).then(|| tables.to_path_buf())
+/// Use the shipped `tables` only when they were made for this calibration and this
+/// model; otherwise the pipeline builds its tables at start.
+fn tables_for(tables: &Path, calib: &Calibration, model: &Path) -> Option<PathBuf> {
+    let remap = TableFile::open(tables.join("remap.f2mt")).ok()?;
+    let epe = TableFile::open(tables.join("epe.f2mt")).ok()?;
+    let meta = f2m_runtime::model::meta::ModelMeta::from_onnx(model).ok()?;
+    let ok = remap.header().calibration == calib.fingerprint() && epe.header().model == meta.model_id;
+    ok.then(|| tables.to_path_buf())
 }
 
 pub struct Built {
@@ -79,7 +83,7 @@ pub fn build_pipeline(
     let decoder = load_decoder(body)?;
     let tables_dir = match tables {
         Some(t) => Some(t.to_path_buf()),
-        None => tables_for(&default_tables(), &calib),
+        None => tables_for(&default_tables(), &calib, model),
     };
     let builder = PipelineBuilder {
         model: model.to_path_buf(),

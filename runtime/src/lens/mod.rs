@@ -48,16 +48,32 @@ pub enum LensError {
     #[error("{field}: expected a finite number, found {found}")]
     NonFinite { field: &'static str, found: f64 },
     #[error("{field}: expected {expected}, found {found}")]
-    OutOfRange { field: &'static str, expected: &'static str, found: f64 },
+    OutOfRange {
+        field: &'static str,
+        expected: &'static str,
+        found: f64,
+    },
     #[error(
         "{field}: the lens mapping must increase monotonically with the angle from the axis \
          up to {needed_deg:.3} deg, but it stops increasing at {at_deg:.3} deg"
     )]
-    NonMonotonic { field: &'static str, at_deg: f64, needed_deg: f64 },
+    NonMonotonic {
+        field: &'static str,
+        at_deg: f64,
+        needed_deg: f64,
+    },
     #[error("{field}: expected a field of view of at most {max_deg:.3} deg (the lens's valid range), found {fov_deg:.3} deg")]
-    FovPastRange { field: &'static str, fov_deg: f64, max_deg: f64 },
+    FovPastRange {
+        field: &'static str,
+        fov_deg: f64,
+        max_deg: f64,
+    },
     #[error("{field}: expected 1 to {max} coefficients, found {found}")]
-    Coefficients { field: &'static str, max: usize, found: usize },
+    Coefficients {
+        field: &'static str,
+        max: usize,
+        found: usize,
+    },
 }
 
 fn finite(field: &'static str, x: f64) -> Result<f64, LensError> {
@@ -73,7 +89,11 @@ fn positive(field: &'static str, x: f64) -> Result<f64, LensError> {
     if x > 0.0 {
         Ok(x)
     } else {
-        Err(LensError::OutOfRange { field, expected: "a value > 0", found: x })
+        Err(LensError::OutOfRange {
+            field,
+            expected: "a value > 0",
+            found: x,
+        })
     }
 }
 
@@ -81,7 +101,11 @@ fn positive(field: &'static str, x: f64) -> Result<f64, LensError> {
 fn half_fov_rad(field: &'static str, fov_deg: f64) -> Result<f64, LensError> {
     positive(field, fov_deg)?;
     if fov_deg > 360.0 {
-        return Err(LensError::FovPastRange { field, fov_deg, max_deg: 360.0 });
+        return Err(LensError::FovPastRange {
+            field,
+            fov_deg,
+            max_deg: 360.0,
+        });
     }
     Ok(fov_deg.to_radians() * 0.5)
 }
@@ -101,7 +125,11 @@ fn theta_and_dir(ray: DVec3) -> Option<(f64, DVec2)> {
     }
     let r = libm::hypot(ray.x, ray.y);
     if r == 0.0 {
-        return if ray.z > 0.0 { Some((0.0, DVec2::new(1.0, 0.0))) } else { None };
+        return if ray.z > 0.0 {
+            Some((0.0, DVec2::new(1.0, 0.0)))
+        } else {
+            None
+        };
     }
     Some((libm::atan2(r, ray.z), DVec2::new(ray.x / r, ray.y / r)))
 }
@@ -205,7 +233,10 @@ impl KannalaBrandt {
                 needed_deg: needed.to_degrees(),
             });
         }
-        Ok(Self { max_theta_rad: needed, ..lens })
+        Ok(Self {
+            max_theta_rad: needed,
+            ..lens
+        })
     }
 
     /// A lens whose valid range reaches the farthest corner of a `width_px` x `height_px`
@@ -234,9 +265,16 @@ impl KannalaBrandt {
             lens.invert_bisect(td_corner, limit)
         };
         if max_theta <= 0.0 {
-            return Err(LensError::NonMonotonic { field: "lens.k", at_deg: 0.0, needed_deg: 0.0 });
+            return Err(LensError::NonMonotonic {
+                field: "lens.k",
+                at_deg: 0.0,
+                needed_deg: 0.0,
+            });
         }
-        Ok(Self { max_theta_rad: max_theta, ..lens })
+        Ok(Self {
+            max_theta_rad: max_theta,
+            ..lens
+        })
     }
 
     /// From OpenCV's `K = [fx 0 cx; 0 fy cy; 0 0 1]` and `D = [k1 k2 k3 k4]`, whose pixel
@@ -314,11 +352,17 @@ impl KannalaBrandt {
             return None;
         }
         let td = self.theta_d(theta);
-        Some(DVec2::new(self.fx_px * td * dir.x + self.cx_px, self.fy_px * td * dir.y + self.cy_px))
+        Some(DVec2::new(
+            self.fx_px * td * dir.x + self.cx_px,
+            self.fy_px * td * dir.y + self.cy_px,
+        ))
     }
 
     fn unproject(&self, px: DVec2) -> Option<DVec3> {
-        let pw = DVec2::new((px.x - self.cx_px) / self.fx_px, (px.y - self.cy_px) / self.fy_px);
+        let pw = DVec2::new(
+            (px.x - self.cx_px) / self.fx_px,
+            (px.y - self.cy_px) / self.fy_px,
+        );
         let td = libm::hypot(pw.x, pw.y);
         if !td.is_finite() || td > self.theta_d(self.max_theta_rad) * EDGE {
             return None;
@@ -407,7 +451,11 @@ impl Ocam {
     ) -> Result<Self, LensError> {
         let poly = |field: &'static str, p: &[f64]| -> Result<Poly, LensError> {
             if p.is_empty() || p.len() > MAX_POLY_COEFFS {
-                return Err(LensError::Coefficients { field, max: MAX_POLY_COEFFS, found: p.len() });
+                return Err(LensError::Coefficients {
+                    field,
+                    max: MAX_POLY_COEFFS,
+                    found: p.len(),
+                });
             }
             let mut out = Poly::new();
             for &x in p {
@@ -431,7 +479,7 @@ impl Ocam {
         let d = finite("lens.d", d)?;
         let e = finite("lens.e", e)?;
         let det = c - d * e;
-        if !(libm::fabs(det) > 1e-9) {
+        if libm::fabs(det) <= 1e-9 {
             return Err(LensError::OutOfRange {
                 field: "lens.c",
                 expected: "an invertible affine matrix [c d; e 1] (c - d e != 0)",
@@ -452,7 +500,12 @@ impl Ocam {
         };
         // Farthest image corner (pixel edges) in the sensor plane.
         let (w, h) = (f64::from(width_px), f64::from(height_px));
-        for (row, col) in [(-0.5, -0.5), (-0.5, w - 0.5), (h - 0.5, -0.5), (h - 0.5, w - 0.5)] {
+        for (row, col) in [
+            (-0.5, -0.5),
+            (-0.5, w - 0.5),
+            (h - 0.5, -0.5),
+            (h - 0.5, w - 0.5),
+        ] {
             let (xp, yp) = lens.sensor_from_pixel(row, col);
             lens.rho_max = lens.rho_max.max(libm::hypot(xp, yp));
         }
@@ -462,7 +515,8 @@ impl Ocam {
         let mut prev = lens.angle_of_rho(0.0);
         for i in 1..=SCAN_STEPS {
             let a = lens.angle_of_rho(step * i as f64);
-            if !(a > prev) {
+            // Not "a <= prev": a NaN angle (overflowing polynomial) must fail too.
+            if a.partial_cmp(&prev) != Some(core::cmp::Ordering::Greater) {
                 return Err(LensError::NonMonotonic {
                     field: "lens.ss",
                     at_deg: prev.to_degrees(),
@@ -491,7 +545,10 @@ impl Ocam {
     /// `(xp, yp)` in OCamCalib's sensor plane for a `(row, col)` position.
     fn sensor_from_pixel(&self, row: f64, col: f64) -> (f64, f64) {
         let (p0, p1) = (row - self.xc_row_px, col - self.yc_col_px);
-        (self.inv_det * (p0 - self.d * p1), self.inv_det * (-self.e * p0 + self.c * p1))
+        (
+            self.inv_det * (p0 - self.d * p1),
+            self.inv_det * (-self.e * p0 + self.c * p1),
+        )
     }
 
     /// Angle from the optical axis of the ray seen at sensor radius `rho`.
@@ -508,7 +565,10 @@ impl Ocam {
             let theta = libm::atan(zo / norm);
             let rho = poly_eval(&self.invpol, theta);
             let (x, y) = (xo / norm * rho, yo / norm * rho);
-            (x * self.c + y * self.d + self.xc_row_px, x * self.e + y + self.yc_col_px)
+            (
+                x * self.c + y * self.d + self.xc_row_px,
+                x * self.e + y + self.yc_col_px,
+            )
         } else {
             (self.xc_row_px, self.yc_col_px)
         };
@@ -573,6 +633,9 @@ impl Ocam {
 // Lens
 
 /// One of the supported lens models.
+// The OCamCalib variant carries its polynomials inline (no heap in `no_std`); a lens is
+// built once per calibration, so its size does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Lens {
     Equidistant(Equidistant),
@@ -672,7 +735,10 @@ pub const ROTATION_TOLERANCE: f64 = 1e-5;
 
 impl Mount {
     /// Camera frame = head frame.
-    pub const IDENTITY: Mount = Mount { rotation: DMat3::IDENTITY, translation_m: DVec3::ZERO };
+    pub const IDENTITY: Mount = Mount {
+        rotation: DMat3::IDENTITY,
+        translation_m: DVec3::ZERO,
+    };
 
     /// From the rows of `R` (`cam_from_head`) and the translation in metres.
     pub fn from_rows(rows: [[f64; 3]; 3], translation_m: [f64; 3]) -> Result<Self, LensError> {
@@ -685,7 +751,9 @@ impl Mount {
             finite("mount.translation_m", x)?;
         }
         let rotation = DMat3::from_cols_array_2d(&rows).transpose();
-        let err = (rotation.transpose() * rotation - DMat3::IDENTITY).abs().to_cols_array();
+        let err = (rotation.transpose() * rotation - DMat3::IDENTITY)
+            .abs()
+            .to_cols_array();
         let worst = err.iter().fold(0.0f64, |a, &b| a.max(b));
         if worst > ROTATION_TOLERANCE {
             return Err(LensError::OutOfRange {
@@ -702,7 +770,10 @@ impl Mount {
                 found: det,
             });
         }
-        Ok(Self { rotation, translation_m: DVec3::from_array(translation_m) })
+        Ok(Self {
+            rotation,
+            translation_m: DVec3::from_array(translation_m),
+        })
     }
 
     /// From a unit quaternion `[x, y, z, w]` (`cam_from_head`).
@@ -745,13 +816,27 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    pub fn new(width_px: u32, height_px: u32, lens: Lens, cam_from_head: Mount) -> Result<Self, LensError> {
+    pub fn new(
+        width_px: u32,
+        height_px: u32,
+        lens: Lens,
+        cam_from_head: Mount,
+    ) -> Result<Self, LensError> {
         for (field, v) in [("width_px", width_px), ("height_px", height_px)] {
             if !(2..=MAX_SENSOR_PX).contains(&v) {
-                return Err(LensError::OutOfRange { field, expected: "2 to 65534 pixels", found: f64::from(v) });
+                return Err(LensError::OutOfRange {
+                    field,
+                    expected: "2 to 65534 pixels",
+                    found: f64::from(v),
+                });
             }
         }
-        Ok(Self { width_px, height_px, lens, cam_from_head })
+        Ok(Self {
+            width_px,
+            height_px,
+            lens,
+            cam_from_head,
+        })
     }
 
     /// A stable 64-bit fingerprint over the canonicalised parameters (FNV-1a 64 over the
@@ -793,14 +878,34 @@ mod tests {
         // A 1280x1024 OCamCalib-style lens: nearly equidistant, ~200 deg diagonal.
         let ss = [-3.2e2, 0.0, 1.1e-3, -4.0e-7, 6.0e-10];
         let invpol = [4.0e2, 2.0e2];
-        Lens::Ocam(Ocam::new(&ss, &invpol, 511.5, 639.5, (1.0, 0.0, 0.0), 1280, 1024, None).unwrap())
+        Lens::Ocam(
+            Ocam::new(
+                &ss,
+                &invpol,
+                511.5,
+                639.5,
+                (1.0, 0.0, 0.0),
+                1280,
+                1024,
+                None,
+            )
+            .unwrap(),
+        )
     }
 
     fn all_lenses() -> [Lens; 3] {
         [
             Lens::Equidistant(Equidistant::new(76.0, 128.0, 128.0, 190.0).unwrap()),
             Lens::KannalaBrandt(
-                KannalaBrandt::new(300.0, 302.0, 640.2, 512.7, [0.02, -0.01, 0.003, -0.0004], 190.0).unwrap(),
+                KannalaBrandt::new(
+                    300.0,
+                    302.0,
+                    640.2,
+                    512.7,
+                    [0.02, -0.01, 0.003, -0.0004],
+                    190.0,
+                )
+                .unwrap(),
             ),
             ocam_example(),
         ]
@@ -815,7 +920,11 @@ mod tests {
                 let px = lens.project_f64(ray).unwrap();
                 let back = lens.unproject_f64(px).unwrap();
                 let err = angle(ray, back);
-                assert!(err < 1e-9, "{} ray {ray:?} px {px:?} err {err}", lens.model_name());
+                assert!(
+                    err < 1e-9,
+                    "{} ray {ray:?} px {px:?} err {err}",
+                    lens.model_name()
+                );
             }
             // Past the range: None both ways.
             let beyond = ray_from_theta(max + 0.01, DVec2::new(0.6, 0.8));
@@ -830,8 +939,16 @@ mod tests {
             let c = lens.project_f64(DVec3::Z).unwrap();
             let r = lens.project_f64(DVec3::new(0.3, 0.0, 1.0)).unwrap();
             let d = lens.project_f64(DVec3::new(0.0, 0.3, 1.0)).unwrap();
-            assert!(r.x > c.x + 1.0 && libm::fabs(r.y - c.y) < 1e-9, "{}", lens.model_name());
-            assert!(d.y > c.y + 1.0 && libm::fabs(d.x - c.x) < 1e-9, "{}", lens.model_name());
+            assert!(
+                r.x > c.x + 1.0 && libm::fabs(r.y - c.y) < 1e-9,
+                "{}",
+                lens.model_name()
+            );
+            assert!(
+                d.y > c.y + 1.0 && libm::fabs(d.x - c.x) < 1e-9,
+                "{}",
+                lens.model_name()
+            );
         }
     }
 
@@ -840,7 +957,17 @@ mod tests {
         // cam2world of pixel (row 600.5, col 700.25) by the published C formulas
         // (ocam_functions.cpp), c=1.01 d=0.02 e=-0.03, then world2cam back.
         let ss = [-3.2e2, 0.0, 1.1e-3, -4.0e-7, 6.0e-10];
-        let l = Ocam::new(&ss, &[4.0e2, 2.0e2], 511.5, 639.5, (1.01, 0.02, -0.03), 1280, 1024, None).unwrap();
+        let l = Ocam::new(
+            &ss,
+            &[4.0e2, 2.0e2],
+            511.5,
+            639.5,
+            (1.01, 0.02, -0.03),
+            1280,
+            1024,
+            None,
+        )
+        .unwrap();
         let (row, col) = (600.5, 700.25);
         let invdet = 1.0 / (1.01 - 0.02 * -0.03);
         let xp = invdet * ((row - 511.5) - 0.02 * (col - 639.5));
@@ -852,14 +979,24 @@ mod tests {
         let expected = DVec3::new(ocam_ray.y, ocam_ray.x, -ocam_ray.z);
         assert!(angle(ours, expected) < 1e-12);
         let px = l.project(ours).unwrap();
-        assert!((px - DVec2::new(col + 0.5, row + 0.5)).length() < 1e-7, "{px:?}");
+        assert!(
+            (px - DVec2::new(col + 0.5, row + 0.5)).length() < 1e-7,
+            "{px:?}"
+        );
     }
 
     #[test]
     fn kb_agrees_with_opencv_formula_below_90_deg() {
         // OpenCV: x = X/Z, r = |x|, theta = atan(r), xd = x theta_d / r, u = fx xd + cx.
-        let l = KannalaBrandt::from_opencv(300.0, 310.0, 320.0, 240.0, [0.1, -0.02, 0.004, -0.0005], 180.0)
-            .unwrap();
+        let l = KannalaBrandt::from_opencv(
+            300.0,
+            310.0,
+            320.0,
+            240.0,
+            [0.1, -0.02, 0.004, -0.0005],
+            180.0,
+        )
+        .unwrap();
         let ray = DVec3::new(0.4, -0.7, 0.9);
         let (x, y) = (ray.x / ray.z, ray.y / ray.z);
         let r = libm::hypot(x, y);
@@ -874,28 +1011,65 @@ mod tests {
     fn bad_parameters_are_errors() {
         assert!(matches!(
             KannalaBrandt::new(300.0, 300.0, 0.0, 0.0, [-0.3, 0.0, 0.0, 0.0], 190.0),
-            Err(LensError::NonMonotonic { field: "lens.k", .. })
+            Err(LensError::NonMonotonic {
+                field: "lens.k",
+                ..
+            })
         ));
         assert!(matches!(
             Equidistant::new(f64::NAN, 0.0, 0.0, 190.0),
-            Err(LensError::NonFinite { field: "lens.f_px", .. })
+            Err(LensError::NonFinite {
+                field: "lens.f_px",
+                ..
+            })
         ));
         assert!(matches!(
             Equidistant::new(70.0, 0.0, 0.0, 400.0),
-            Err(LensError::FovPastRange { field: "lens.fov_deg", .. })
+            Err(LensError::FovPastRange {
+                field: "lens.fov_deg",
+                ..
+            })
         ));
         let ss = [-3.2e2, 0.0, 1.1e-3, -4.0e-7, 6.0e-10];
         assert!(matches!(
-            Ocam::new(&ss, &[1.0], 511.5, 639.5, (1.0, 0.0, 0.0), 1280, 1024, Some(260.0)),
-            Err(LensError::FovPastRange { field: "lens.fov_deg", .. })
+            Ocam::new(
+                &ss,
+                &[1.0],
+                511.5,
+                639.5,
+                (1.0, 0.0, 0.0),
+                1280,
+                1024,
+                Some(260.0)
+            ),
+            Err(LensError::FovPastRange {
+                field: "lens.fov_deg",
+                ..
+            })
         ));
         // ss whose angle turns back before the image corner.
         let bad = [-3.2e2, 0.0, -3.0e-3];
         assert!(matches!(
-            Ocam::new(&bad, &[1.0], 511.5, 639.5, (1.0, 0.0, 0.0), 1280, 1024, None),
-            Err(LensError::NonMonotonic { field: "lens.ss", .. })
+            Ocam::new(
+                &bad,
+                &[1.0],
+                511.5,
+                639.5,
+                (1.0, 0.0, 0.0),
+                1280,
+                1024,
+                None
+            ),
+            Err(LensError::NonMonotonic {
+                field: "lens.ss",
+                ..
+            })
         ));
-        assert!(Mount::from_rows([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]], [0.0; 3]).is_err());
+        assert!(Mount::from_rows(
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+            [0.0; 3]
+        )
+        .is_err());
     }
 
     #[test]

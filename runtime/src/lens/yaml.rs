@@ -9,7 +9,12 @@
 #[derive(Debug, Clone, PartialEq)]
 pub enum YamlValue {
     Scalar(String),
-    Matrix { rows: usize, cols: usize, dt: String, data: Vec<f64> },
+    Matrix {
+        rows: usize,
+        cols: usize,
+        dt: String,
+        data: Vec<f64>,
+    },
     /// A flow sequence or a nested block the importer does not read.
     Other(String),
 }
@@ -49,19 +54,30 @@ fn number(tok: &str) -> Option<f64> {
 
 fn unquote(s: &str) -> String {
     let s = s.trim();
-    if s.len() >= 2 && (s.starts_with('"') && s.ends_with('"') || s.starts_with('\'') && s.ends_with('\'')) {
+    if s.len() >= 2
+        && (s.starts_with('"') && s.ends_with('"') || s.starts_with('\'') && s.ends_with('\''))
+    {
         s[1..s.len() - 1].to_string()
     } else {
         s.to_string()
     }
 }
 
+/// One top-level entry: key, 1-based line, value.
+pub type Entry = (String, usize, YamlValue);
+
 /// Parse; errors are `(line, message)` (1-based line).
-pub fn parse(text: &str) -> Result<Vec<(String, usize, YamlValue)>, (usize, String)> {
+pub fn parse(text: &str) -> Result<Vec<Entry>, (usize, String)> {
     let lines: Vec<&str> = text.lines().collect();
     let first = lines.iter().position(|l| !l.trim().is_empty()).unwrap_or(0);
-    if !lines.get(first).is_some_and(|l| l.trim_start().starts_with("%YAML")) {
-        return Err((first + 1, "expected the `%YAML:1.0` header that cv::FileStorage writes".into()));
+    if !lines
+        .get(first)
+        .is_some_and(|l| l.trim_start().starts_with("%YAML"))
+    {
+        return Err((
+            first + 1,
+            "expected the `%YAML:1.0` header that cv::FileStorage writes".into(),
+        ));
     }
     let mut out = Vec::new();
     let mut i = first + 1;
@@ -109,7 +125,10 @@ pub fn parse(text: &str) -> Result<Vec<(String, usize, YamlValue)>, (usize, Stri
             YamlValue::Other(s)
         } else {
             if let Some((l, _)) = block.first() {
-                return Err((*l, format!("`{key}`: unexpected indented line after a scalar")));
+                return Err((
+                    *l,
+                    format!("`{key}`: unexpected indented line after a scalar"),
+                ));
             }
             YamlValue::Scalar(unquote(rest))
         };
@@ -125,12 +144,20 @@ fn matrix(key: &str, line: usize, block: &[(usize, String)]) -> Result<YamlValue
         let (l, text) = &block[j];
         j += 1;
         let Some((k, v)) = text.split_once(':') else {
-            return Err((*l, format!("`{key}`: expected `rows`, `cols`, `dt` or `data`, found `{text}`")));
+            return Err((
+                *l,
+                format!("`{key}`: expected `rows`, `cols`, `dt` or `data`, found `{text}`"),
+            ));
         };
         let v = v.trim();
         match k.trim() {
             "rows" | "cols" => {
-                let n: usize = v.parse().map_err(|_| (*l, format!("`{key}.{}`: expected a whole number, found `{v}`", k.trim())))?;
+                let n: usize = v.parse().map_err(|_| {
+                    (
+                        *l,
+                        format!("`{key}.{}`: expected a whole number, found `{v}`", k.trim()),
+                    )
+                })?;
                 if k.trim() == "rows" {
                     rows = Some(n);
                 } else {
@@ -149,10 +176,20 @@ fn matrix(key: &str, line: usize, block: &[(usize, String)]) -> Result<YamlValue
                     .trim()
                     .strip_prefix('[')
                     .and_then(|x| x.trim_end().strip_suffix(']'))
-                    .ok_or_else(|| (*l, format!("`{key}.data`: expected a sequence `[ a, b, ... ]`")))?;
+                    .ok_or_else(|| {
+                        (
+                            *l,
+                            format!("`{key}.data`: expected a sequence `[ a, b, ... ]`"),
+                        )
+                    })?;
                 let mut vals = Vec::new();
                 for tok in inner.split(',').map(str::trim).filter(|t| !t.is_empty()) {
-                    vals.push(number(tok).ok_or_else(|| (*l, format!("`{key}.data`: expected a number, found `{tok}`")))?);
+                    vals.push(number(tok).ok_or_else(|| {
+                        (
+                            *l,
+                            format!("`{key}.data`: expected a number, found `{tok}`"),
+                        )
+                    })?);
                 }
                 data = Some(vals);
             }
@@ -178,9 +215,17 @@ mod tests {
             "%YAML:1.0\n---\nimage_width: 640\nname: \"cam # 1\"\nK: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   data: [ 1., -2.5e+01,\n       .Nan ]\nsizes: [ 1, 2 ]\n",
         )
         .unwrap();
-        assert_eq!(doc[0], ("image_width".into(), 3, YamlValue::Scalar("640".into())));
+        assert_eq!(
+            doc[0],
+            ("image_width".into(), 3, YamlValue::Scalar("640".into()))
+        );
         assert_eq!(doc[1].2, YamlValue::Scalar("cam # 1".into()));
-        let YamlValue::Matrix { rows, cols, data, .. } = &doc[2].2 else { panic!() };
+        let YamlValue::Matrix {
+            rows, cols, data, ..
+        } = &doc[2].2
+        else {
+            panic!()
+        };
         assert_eq!((*rows, *cols, data[0], data[1]), (1, 3, 1.0, -25.0));
         assert!(data[2].is_nan());
         assert!(matches!(doc[3].2, YamlValue::Other(_)));
@@ -189,7 +234,15 @@ mod tests {
     #[test]
     fn rejects_other_documents() {
         assert_eq!(parse("a: 1\n").unwrap_err().0, 1);
-        assert_eq!(parse("%YAML:1.0\nK: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n").unwrap_err().0, 2);
-        assert!(parse("%YAML:1.0\nK: !!opencv-matrix\n  rows: 1\n  cols: 1\n  dt: d\n  data: [ x ]\n").is_err());
+        assert_eq!(
+            parse("%YAML:1.0\nK: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n")
+                .unwrap_err()
+                .0,
+            2
+        );
+        assert!(parse(
+            "%YAML:1.0\nK: !!opencv-matrix\n  rows: 1\n  cols: 1\n  dt: d\n  data: [ x ]\n"
+        )
+        .is_err());
     }
 }

@@ -31,9 +31,17 @@ pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
     #[error("frame size: the remap table (calibration) expects {expected_w} x {expected_h}, found {found_w} x {found_h}")]
-    Size { expected_w: u32, expected_h: u32, found_w: u32, found_h: u32 },
+    Size {
+        expected_w: u32,
+        expected_h: u32,
+        found_w: u32,
+        found_h: u32,
+    },
     #[error("frame format: the remapper was bound to {expected}, found {found}")]
-    Format { expected: PixelFormat, found: PixelFormat },
+    Format {
+        expected: PixelFormat,
+        found: PixelFormat,
+    },
     #[error("frame stride_bytes: the remapper was bound to {expected}, found {found}")]
     Stride { expected: u32, found: u32 },
     #[error(transparent)]
@@ -41,7 +49,11 @@ pub enum FrameError {
     #[error(transparent)]
     Convert(#[from] ConvertError),
     #[error("{what} output: expected {expected} values, found {found}")]
-    OutputLen { what: &'static str, expected: usize, found: usize },
+    OutputLen {
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
 }
 
 /// A remap table bound to one frame layout, with its decode buffer.
@@ -69,7 +81,11 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
         let min = usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX);
         layout.check(min)?;
         #[cfg(feature = "std")]
-        let jpeg_rgb = if layout.pixel_format == PixelFormat::Mjpeg { vec![0u8; layout.rgb8_len()] } else { Vec::new() };
+        let jpeg_rgb = if layout.pixel_format == PixelFormat::Mjpeg {
+            vec![0u8; layout.rgb8_len()]
+        } else {
+            Vec::new()
+        };
         Ok(Remapper {
             table,
             layout,
@@ -107,7 +123,10 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     pub fn check_layout(&self, layout: &FrameLayout) -> Result<(), FrameError> {
         let b = &self.layout;
         if layout.pixel_format != b.pixel_format {
-            return Err(FrameError::Format { expected: b.pixel_format, found: layout.pixel_format });
+            return Err(FrameError::Format {
+                expected: b.pixel_format,
+                found: layout.pixel_format,
+            });
         }
         if (layout.width_px, layout.height_px) != (b.width_px, b.height_px) {
             return Err(FrameError::Size {
@@ -118,7 +137,10 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
             });
         }
         if layout.stride_bytes != b.stride_bytes {
-            return Err(FrameError::Stride { expected: b.stride_bytes, found: layout.stride_bytes });
+            return Err(FrameError::Stride {
+                expected: b.stride_bytes,
+                found: layout.stride_bytes,
+            });
         }
         Ok(())
     }
@@ -127,7 +149,11 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     pub fn remap_tensor(&mut self, payload: &[u8], out: &mut [f32]) -> Result<(), FrameError> {
         let expected = self.tensor_len();
         if out.len() != expected {
-            return Err(FrameError::OutputLen { what: "tensor", expected, found: out.len() });
+            return Err(FrameError::OutputLen {
+                what: "tensor",
+                expected,
+                found: out.len(),
+            });
         }
         let fill = self.fill_rgb.map(f32::from);
         let mut sink = TensorSink::new(out);
@@ -138,27 +164,64 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     pub fn remap_rgb8(&mut self, payload: &[u8], out: &mut [u8]) -> Result<(), FrameError> {
         let expected = self.rgb8_len();
         if out.len() != expected {
-            return Err(FrameError::OutputLen { what: "rgb8", expected, found: out.len() });
+            return Err(FrameError::OutputLen {
+                what: "rgb8",
+                expected,
+                found: out.len(),
+            });
         }
         let fill = self.fill_rgb.map(f32::from);
         let mut sink = Rgb8Sink { out };
         self.run(payload, fill, &mut sink)
     }
 
-    fn run<S: Sink>(&mut self, payload: &[u8], fill: [f32; 3], sink: &mut S) -> Result<(), FrameError> {
+    fn run<S: Sink>(
+        &mut self,
+        payload: &[u8],
+        fill: [f32; 3],
+        sink: &mut S,
+    ) -> Result<(), FrameError> {
         self.layout.check(payload.len())?;
         let stride = self.layout.stride_bytes as usize;
         let entries = self.table.entries.as_ref();
         match self.layout.pixel_format {
-            PixelFormat::Grey => sink.write(entries, &Grey { data: payload, stride }, fill),
-            PixelFormat::Rgb24 => sink.write(entries, &Rgb24 { data: payload, stride }, fill),
-            PixelFormat::Yuyv => sink.write(entries, &Yuyv { data: payload, stride }, fill),
+            PixelFormat::Grey => sink.write(
+                entries,
+                &Grey {
+                    data: payload,
+                    stride,
+                },
+                fill,
+            ),
+            PixelFormat::Rgb24 => sink.write(
+                entries,
+                &Rgb24 {
+                    data: payload,
+                    stride,
+                },
+                fill,
+            ),
+            PixelFormat::Yuyv => sink.write(
+                entries,
+                &Yuyv {
+                    data: payload,
+                    stride,
+                },
+                fill,
+            ),
             PixelFormat::Mjpeg => {
                 #[cfg(feature = "std")]
                 {
                     crate::frame::to_rgb8(&self.layout, payload, &mut self.jpeg_rgb)?;
                     let stride = self.layout.width_px as usize * 3;
-                    sink.write(entries, &Rgb24 { data: &self.jpeg_rgb, stride }, fill);
+                    sink.write(
+                        entries,
+                        &Rgb24 {
+                            data: &self.jpeg_rgb,
+                            stride,
+                        },
+                        fill,
+                    );
                 }
                 #[cfg(not(feature = "std"))]
                 return Err(FrameError::Convert(ConvertError::NoJpegDecoder));
@@ -179,7 +242,10 @@ trait Source {
 
 #[inline(always)]
 fn dot4(w: &[u16; 4], a: u8, b: u8, c: u8, d: u8) -> u32 {
-    u32::from(w[0]) * u32::from(a) + u32::from(w[1]) * u32::from(b) + u32::from(w[2]) * u32::from(c) + u32::from(w[3]) * u32::from(d)
+    u32::from(w[0]) * u32::from(a)
+        + u32::from(w[1]) * u32::from(b)
+        + u32::from(w[2]) * u32::from(c)
+        + u32::from(w[3]) * u32::from(d)
 }
 
 #[inline(always)]
@@ -344,31 +410,68 @@ mod tests {
 
     fn half(x: u16, y: u16) -> RemapEntry {
         // Halfway between x and x+1 on row y.
-        RemapEntry { x, y, w: [8192, 8192, 0, 0] }
+        RemapEntry {
+            x,
+            y,
+            w: [8192, 8192, 0, 0],
+        }
     }
 
     #[test]
     fn grey_and_rgb_interpolate_and_fill() {
-        let t = table(vec![half(0, 0), RemapEntry::INVALID, RemapEntry { x: 1, y: 0, w: [0, 0, 0, 16384] }], 3, 2);
-        let layout = FrameLayout { pixel_format: PixelFormat::Grey, width_px: 3, height_px: 2, stride_bytes: 3 };
+        let t = table(
+            vec![
+                half(0, 0),
+                RemapEntry::INVALID,
+                RemapEntry {
+                    x: 1,
+                    y: 0,
+                    w: [0, 0, 0, 16384],
+                },
+            ],
+            3,
+            2,
+        );
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Grey,
+            width_px: 3,
+            height_px: 2,
+            stride_bytes: 3,
+        };
         let mut r = Remapper::new(t, layout).unwrap().with_fill_rgb([1, 2, 3]);
         let mut out = [0u8; 9];
         r.remap_rgb8(&[10, 20, 30, 40, 50, 60], &mut out).unwrap();
         assert_eq!(out, [15, 15, 15, 1, 2, 3, 60, 60, 60]);
         let mut tensor = [0f32; 9];
-        r.remap_tensor(&[10, 20, 30, 40, 50, 60], &mut tensor).unwrap();
+        r.remap_tensor(&[10, 20, 30, 40, 50, 60], &mut tensor)
+            .unwrap();
         let want = (15.0 / 255.0 - 0.485) / 0.229;
         assert!((tensor[0] - want).abs() < 1e-6);
         let want_b = (60.0 / 255.0 - 0.406) / 0.225;
         assert!((tensor[8] - want_b).abs() < 1e-6, "{tensor:?}");
         // Short payload and wrong output size are errors.
-        assert!(matches!(r.remap_rgb8(&[0; 5], &mut out), Err(FrameError::Layout(_))));
-        assert!(matches!(r.remap_rgb8(&[0; 6], &mut out[..8]), Err(FrameError::OutputLen { .. })));
+        assert!(matches!(
+            r.remap_rgb8(&[0; 5], &mut out),
+            Err(FrameError::Layout(_))
+        ));
+        assert!(matches!(
+            r.remap_rgb8(&[0; 6], &mut out[..8]),
+            Err(FrameError::OutputLen { .. })
+        ));
 
         let t = table(vec![half(0, 0)], 2, 2);
-        let layout = FrameLayout { pixel_format: PixelFormat::Rgb24, width_px: 2, height_px: 2, stride_bytes: 6 };
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Rgb24,
+            width_px: 2,
+            height_px: 2,
+            stride_bytes: 6,
+        };
         let mut r = Remapper::new(t, layout).unwrap();
-        r.remap_rgb8(&[0, 100, 200, 10, 110, 210, 0, 0, 0, 0, 0, 0], &mut out[..3]).unwrap();
+        r.remap_rgb8(
+            &[0, 100, 200, 10, 110, 210, 0, 0, 0, 0, 0, 0],
+            &mut out[..3],
+        )
+        .unwrap();
         assert_eq!(out[..3], [5, 105, 205]);
     }
 
@@ -376,8 +479,15 @@ mod tests {
     fn yuyv_matches_frame_conversion_at_pixel_centres() {
         // 4x2 YUYV; sample every pixel exactly and compare with frame::to_rgb8 (+-1 for
         // the float vs 20-bit rounding).
-        let data: Vec<u8> = vec![16, 90, 235, 200, 120, 60, 80, 140, 50, 128, 180, 128, 200, 30, 100, 220];
-        let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: 4, height_px: 2, stride_bytes: 8 };
+        let data: Vec<u8> = vec![
+            16, 90, 235, 200, 120, 60, 80, 140, 50, 128, 180, 128, 200, 30, 100, 220,
+        ];
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Yuyv,
+            width_px: 4,
+            height_px: 2,
+            stride_bytes: 8,
+        };
         let mut entries = Vec::new();
         for y in 0..2u16 {
             for x in 0..4u16 {
@@ -395,20 +505,54 @@ mod tests {
         let mut want = [0u8; 24];
         crate::frame::to_rgb8(&layout, &data, &mut want).unwrap();
         for (a, b) in out.iter().zip(want) {
-            assert!((i32::from(*a) - i32::from(b)).abs() <= 1, "{out:?} vs {want:?}");
+            assert!(
+                (i32::from(*a) - i32::from(b)).abs() <= 1,
+                "{out:?} vs {want:?}"
+            );
         }
     }
 
     #[test]
     fn binding_checks_the_layout() {
         let t = table(vec![half(0, 0)], 4, 2);
-        let layout = FrameLayout { pixel_format: PixelFormat::Grey, width_px: 5, height_px: 2, stride_bytes: 5 };
-        assert!(matches!(Remapper::new(t.clone(), layout), Err(FrameError::Size { expected_w: 4, found_w: 5, .. })));
-        let layout = FrameLayout { pixel_format: PixelFormat::Grey, width_px: 4, height_px: 2, stride_bytes: 3 };
-        assert!(matches!(Remapper::new(t.clone(), layout), Err(FrameError::Layout(_))));
-        let layout = FrameLayout { pixel_format: PixelFormat::Grey, width_px: 4, height_px: 2, stride_bytes: 4 };
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Grey,
+            width_px: 5,
+            height_px: 2,
+            stride_bytes: 5,
+        };
+        assert!(matches!(
+            Remapper::new(t.clone(), layout),
+            Err(FrameError::Size {
+                expected_w: 4,
+                found_w: 5,
+                ..
+            })
+        ));
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Grey,
+            width_px: 4,
+            height_px: 2,
+            stride_bytes: 3,
+        };
+        assert!(matches!(
+            Remapper::new(t.clone(), layout),
+            Err(FrameError::Layout(_))
+        ));
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Grey,
+            width_px: 4,
+            height_px: 2,
+            stride_bytes: 4,
+        };
         let r = Remapper::new(t, layout).unwrap();
-        let other = FrameLayout { pixel_format: PixelFormat::Yuyv, ..layout };
-        assert!(matches!(r.check_layout(&other), Err(FrameError::Format { .. })));
+        let other = FrameLayout {
+            pixel_format: PixelFormat::Yuyv,
+            ..layout
+        };
+        assert!(matches!(
+            r.check_layout(&other),
+            Err(FrameError::Format { .. })
+        ));
     }
 }

@@ -64,7 +64,11 @@ const _: () = assert!(core::mem::size_of::<RemapEntry>() == 12);
 const _: () = assert!(core::mem::align_of::<RemapEntry>() == 2);
 
 impl RemapEntry {
-    pub const INVALID: RemapEntry = RemapEntry { x: INVALID_COORD, y: INVALID_COORD, w: [0; 4] };
+    pub const INVALID: RemapEntry = RemapEntry {
+        x: INVALID_COORD,
+        y: INVALID_COORD,
+        w: [0; 4],
+    };
 
     pub fn is_invalid(&self) -> bool {
         self.x == INVALID_COORD && self.y == INVALID_COORD
@@ -94,7 +98,16 @@ impl RemapEntry {
         let (x, ax) = axis(px.x, src_w);
         let (y, ay) = axis(px.y, src_h);
         let (bx, by) = (FRAC_STEPS - ax, FRAC_STEPS - ay);
-        RemapEntry { x, y, w: [(bx * by) as u16, (ax * by) as u16, (bx * ay) as u16, (ax * ay) as u16] }
+        RemapEntry {
+            x,
+            y,
+            w: [
+                (bx * by) as u16,
+                (ax * by) as u16,
+                (bx * ay) as u16,
+                (ax * ay) as u16,
+            ],
+        }
     }
 }
 
@@ -110,7 +123,12 @@ pub struct EquirectSpec {
 impl Default for EquirectSpec {
     /// 224 x 224 pixels over 180 x 180 degrees.
     fn default() -> Self {
-        EquirectSpec { width_px: 224, height_px: 224, fov_h_deg: 180.0, fov_v_deg: 180.0 }
+        EquirectSpec {
+            width_px: 224,
+            height_px: 224,
+            fov_h_deg: 180.0,
+            fov_v_deg: 180.0,
+        }
     }
 }
 
@@ -118,13 +136,23 @@ impl Default for EquirectSpec {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum RemapError {
     #[error("equirect {field}: expected {expected}, found {found}")]
-    Spec { field: &'static str, expected: &'static str, found: f64 },
+    Spec {
+        field: &'static str,
+        expected: &'static str,
+        found: f64,
+    },
     #[error("remap table output: expected {expected} entries, found {found}")]
     OutputLen { expected: usize, found: usize },
     #[error("remap table source size: expected 2 to 65534 pixels per side, found {w} x {h}")]
     SourceSize { w: u32, h: u32 },
     #[error("remap entry {index}: top-left neighbour ({x}, {y}) must satisfy x + 1 < {src_w}, y + 1 < {src_h}")]
-    EntryBounds { index: usize, x: u16, y: u16, src_w: u32, src_h: u32 },
+    EntryBounds {
+        index: usize,
+        x: u16,
+        y: u16,
+        src_w: u32,
+        src_h: u32,
+    },
     #[error("remap entry {index}: weights sum to {sum}, expected {}", WEIGHT_ONE)]
     EntryWeights { index: usize, sum: u32 },
     #[error("remap table: {0}")]
@@ -135,14 +163,26 @@ impl EquirectSpec {
     pub fn validate(&self) -> Result<(), RemapError> {
         for (field, v) in [("width_px", self.width_px), ("height_px", self.height_px)] {
             if !(1..=MAX_OUTPUT_PX).contains(&v) {
-                return Err(RemapError::Spec { field, expected: "1 to 8192 pixels", found: f64::from(v) });
+                return Err(RemapError::Spec {
+                    field,
+                    expected: "1 to 8192 pixels",
+                    found: f64::from(v),
+                });
             }
         }
         if !(self.fov_h_deg > 0.0 && self.fov_h_deg <= 360.0) {
-            return Err(RemapError::Spec { field: "fov_h_deg", expected: "a value in (0, 360]", found: self.fov_h_deg });
+            return Err(RemapError::Spec {
+                field: "fov_h_deg",
+                expected: "a value in (0, 360]",
+                found: self.fov_h_deg,
+            });
         }
         if !(self.fov_v_deg > 0.0 && self.fov_v_deg <= 180.0) {
-            return Err(RemapError::Spec { field: "fov_v_deg", expected: "a value in (0, 180]", found: self.fov_v_deg });
+            return Err(RemapError::Spec {
+                field: "fov_v_deg",
+                expected: "a value in (0, 180]",
+                found: self.fov_v_deg,
+            });
         }
         Ok(())
     }
@@ -180,10 +220,17 @@ impl EquirectSpec {
 
 /// Fill `out` (exactly `spec.len()` entries, row-major) with the remap from the
 /// calibration's lens to the equirect image. Returns the number of valid entries.
-pub fn build_into(calib: &Calibration, spec: &EquirectSpec, out: &mut [RemapEntry]) -> Result<usize, RemapError> {
+pub fn build_into(
+    calib: &Calibration,
+    spec: &EquirectSpec,
+    out: &mut [RemapEntry],
+) -> Result<usize, RemapError> {
     spec.validate()?;
     if out.len() != spec.len() {
-        return Err(RemapError::OutputLen { expected: spec.len(), found: out.len() });
+        return Err(RemapError::OutputLen {
+            expected: spec.len(),
+            found: out.len(),
+        });
     }
     let (sw, sh) = (calib.width_px, calib.height_px);
     if !(2..=MAX_SENSOR_PX).contains(&sw) || !(2..=MAX_SENSOR_PX).contains(&sh) {
@@ -215,28 +262,49 @@ pub struct RemapTable<E> {
 }
 
 impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
-    pub fn new(src_w: u32, src_h: u32, out_w: u32, out_h: u32, entries: E) -> Result<Self, RemapError> {
+    pub fn new(
+        src_w: u32,
+        src_h: u32,
+        out_w: u32,
+        out_h: u32,
+        entries: E,
+    ) -> Result<Self, RemapError> {
         if !(2..=MAX_SENSOR_PX).contains(&src_w) || !(2..=MAX_SENSOR_PX).contains(&src_h) {
             return Err(RemapError::SourceSize { w: src_w, h: src_h });
         }
         let n = out_w as usize * out_h as usize;
         let es = entries.as_ref();
         if es.len() != n {
-            return Err(RemapError::OutputLen { expected: n, found: es.len() });
+            return Err(RemapError::OutputLen {
+                expected: n,
+                found: es.len(),
+            });
         }
         for (index, e) in es.iter().enumerate() {
             if e.is_invalid() {
                 continue;
             }
             if u32::from(e.x) + 1 >= src_w || u32::from(e.y) + 1 >= src_h {
-                return Err(RemapError::EntryBounds { index, x: e.x, y: e.y, src_w, src_h });
+                return Err(RemapError::EntryBounds {
+                    index,
+                    x: e.x,
+                    y: e.y,
+                    src_w,
+                    src_h,
+                });
             }
             let sum: u32 = e.w.iter().map(|&w| u32::from(w)).sum();
             if sum != WEIGHT_ONE {
                 return Err(RemapError::EntryWeights { index, sum });
             }
         }
-        Ok(RemapTable { src_w, src_h, out_w, out_h, entries })
+        Ok(RemapTable {
+            src_w,
+            src_h,
+            out_w,
+            out_h,
+            entries,
+        })
     }
 
     pub fn entries(&self) -> &[RemapEntry] {
@@ -279,20 +347,34 @@ impl RemapTable<Vec<RemapEntry>> {
         spec.validate()?;
         let mut v = vec![RemapEntry::INVALID; spec.len()];
         build_into(calib, spec, &mut v)?;
-        RemapTable::new(calib.width_px, calib.height_px, spec.width_px, spec.height_px, v)
+        RemapTable::new(
+            calib.width_px,
+            calib.height_px,
+            spec.width_px,
+            spec.height_px,
+            v,
+        )
     }
 }
 
 #[cfg(feature = "std")]
 impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
     /// The container bytes of this table, bound to a calibration and a model.
-    pub fn to_table_bytes(&self, spec: &EquirectSpec, calibration: u64, model: u64) -> Result<Vec<u8>, RemapError> {
+    pub fn to_table_bytes(
+        &self,
+        spec: &EquirectSpec,
+        calibration: u64,
+        model: u64,
+    ) -> Result<Vec<u8>, RemapError> {
         use crate::table::{encode_vec, remap_payload, DType, Dims, TableHeader};
         let (fh, fv) = spec.fov_mdeg();
         let header = TableHeader {
             kind: TableKind::REMAP,
             dtype: DType::RemapEntry,
-            dims: Dims { ndim: 2, dims: [self.out_h, self.out_w, 0, 0] },
+            dims: Dims {
+                ndim: 2,
+                dims: [self.out_h, self.out_w, 0, 0],
+            },
             scale: 1.0,
             calibration,
             model,
@@ -338,7 +420,12 @@ mod tests {
     fn build_validates_and_marks_outside_invalid() {
         let lens = Lens::Equidistant(Equidistant::new(20.0, 32.0, 32.0, 190.0).unwrap());
         let calib = Calibration::new(64, 64, lens, Mount::IDENTITY).unwrap();
-        let spec = EquirectSpec { width_px: 40, height_px: 40, fov_h_deg: 180.0, fov_v_deg: 180.0 };
+        let spec = EquirectSpec {
+            width_px: 40,
+            height_px: 40,
+            fov_h_deg: 180.0,
+            fov_v_deg: 180.0,
+        };
         let mut out = [RemapEntry::default(); 1600];
         let valid = build_into(&calib, &spec, &mut out).unwrap();
         // r at 90 deg = 31.4 px < 32: the whole hemisphere lands on the sensor.
@@ -350,10 +437,27 @@ mod tests {
         let calib = Calibration::new(64, 64, lens, Mount::IDENTITY).unwrap();
         let valid = build_into(&calib, &spec, &mut out).unwrap();
         assert!(valid < 1600 && out[0].is_invalid() && !out[20 * 40 + 20].is_invalid());
-        assert!(matches!(build_into(&calib, &spec, &mut out[1..]), Err(RemapError::OutputLen { .. })));
-        let bad = [RemapEntry { x: 63, y: 0, w: [16384, 0, 0, 0] }];
-        assert!(matches!(RemapTable::new(64, 64, 1, 1, &bad[..]), Err(RemapError::EntryBounds { .. })));
-        let bad = [RemapEntry { x: 1, y: 0, w: [16383, 0, 0, 0] }];
-        assert!(matches!(RemapTable::new(64, 64, 1, 1, &bad[..]), Err(RemapError::EntryWeights { .. })));
+        assert!(matches!(
+            build_into(&calib, &spec, &mut out[1..]),
+            Err(RemapError::OutputLen { .. })
+        ));
+        let bad = [RemapEntry {
+            x: 63,
+            y: 0,
+            w: [16384, 0, 0, 0],
+        }];
+        assert!(matches!(
+            RemapTable::new(64, 64, 1, 1, &bad[..]),
+            Err(RemapError::EntryBounds { .. })
+        ));
+        let bad = [RemapEntry {
+            x: 1,
+            y: 0,
+            w: [16383, 0, 0, 0],
+        }];
+        assert!(matches!(
+            RemapTable::new(64, 64, 1, 1, &bad[..]),
+            Err(RemapError::EntryWeights { .. })
+        ));
     }
 }

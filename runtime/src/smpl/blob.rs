@@ -53,7 +53,7 @@ mod field {
 const _: () = assert!(field::PAYLOAD_LEN_VALUE == 3192);
 const _: () = assert!(field::TOTAL_LEN == 3208);
 // The f32 blocks are 4-aligned relative to the blob start (useful, not required).
-const _: () = assert!(field::REST_JOINTS % 4 == 0 && field::SHAPE_DIRS % 4 == 0);
+const _: () = assert!(field::REST_JOINTS & 3 == 0 && field::SHAPE_DIRS & 3 == 0);
 
 /// Why a blob was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -217,11 +217,11 @@ impl<'a> JointDecoderBlob<'a> {
         let mut rest = [Vec3::ZERO; NUM_JOINTS];
         let mut dirs = [[Vec3::ZERO; NUM_BETAS]; NUM_JOINTS];
         let mut parents = [0u8; NUM_JOINTS];
-        for j in 0..NUM_JOINTS {
-            parents[j] = self.parent(j).ok_or(truncated)?;
-            rest[j] = self.rest_joint_m(j).ok_or(truncated)?;
-            for k in 0..NUM_BETAS {
-                dirs[j][k] = self.joint_shape_dir_m(j, k).ok_or(truncated)?;
+        for (j, ((parent, rest), dirs)) in parents.iter_mut().zip(rest.iter_mut()).zip(dirs.iter_mut()).enumerate() {
+            *parent = self.parent(j).ok_or(truncated)?;
+            *rest = self.rest_joint_m(j).ok_or(truncated)?;
+            for (k, dir) in dirs.iter_mut().enumerate() {
+                *dir = self.joint_shape_dir_m(j, k).ok_or(truncated)?;
             }
         }
         Ok(JointDecoder::new(rest, dirs, parents)?)

@@ -26,7 +26,7 @@ use super::{NUM_BETAS, NUM_JOINTS, NUM_POSE_FEATURES, ROOT_PARENT};
 
 /// Pose features padded to a multiple of 16 lanes, so the dot products vectorise.
 const POSE_LANES: usize = 208;
-const _: () = assert!(POSE_LANES >= NUM_POSE_FEATURES && POSE_LANES % 16 == 0);
+const _: () = assert!(POSE_LANES >= NUM_POSE_FEATURES && POSE_LANES & 15 == 0);
 
 /// Why a body model could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -810,12 +810,12 @@ mod tests {
                 let mut fdata = vec![0.0; n];
                 let dims: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
                 let mut idx = vec![0usize; dims.len()];
-                for c_off in 0..n {
+                for &value in data.iter() {
                     let mut f_off = 0;
                     for (&i, &d) in idx.iter().zip(&dims).rev() {
                         f_off = f_off * d + i;
                     }
-                    fdata[f_off] = data[c_off];
+                    fdata[f_off] = value;
                     for (i, &d) in idx.iter_mut().zip(&dims).rev() {
                         *i += 1;
                         if *i < d {

@@ -230,8 +230,8 @@ pub(super) mod tests {
         for j in 0..NUM_JOINTS {
             assert!((posed[j] - shaped[j]).length() < 1e-6);
             let mut expect = dec.rest_joints_m[j];
-            for k in 0..NUM_BETAS {
-                expect += dec.joint_shape_dirs_m[j][k] * betas[k];
+            for (d, b) in dec.joint_shape_dirs_m[j].iter().zip(betas) {
+                expect += *d * b;
             }
             assert!((shaped[j] - expect).length() < 1e-6);
         }

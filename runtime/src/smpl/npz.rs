@@ -199,7 +199,8 @@ fn collect<S: npyz::Deserialize, T>(
     let reader = file
         .data::<S>()
         .map_err(|e| read_err(std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string())))?;
-    let mut out = Vec::with_capacity(reader.len() as usize);
+    // The header's length is untrusted: cap the up-front reservation.
+    let mut out = Vec::with_capacity((reader.len() as usize).min(1 << 24));
     for v in reader {
         out.push(f(v.map_err(read_err)?));
     }

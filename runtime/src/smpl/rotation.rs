@@ -121,13 +121,13 @@ pub fn rot6d_to_mat3(rot6d: &[f32; 6]) -> Result<Mat3, RotationError> {
         return Err(RotationError::NonFinite { input: "rot6d" });
     }
     let n1 = a1.length();
-    if !(n1 > 1e-12) {
+    if n1 <= 1e-12 {
         return Err(RotationError::Degenerate { input: "rot6d", reason: "first column a1 has zero length (expected |a1| > 1e-12)" });
     }
     let b1 = a1 / n1;
     let u2 = a2 - b1 * b1.dot(a2);
     let n2 = u2.length();
-    if !(n2 > 1e-6 * a2.length()) || !(n2 > 1e-12) {
+    if n2 <= 1e-6 * a2.length() || n2 <= 1e-12 {
         return Err(RotationError::Degenerate {
             input: "rot6d",
             reason: "second column a2 is zero or parallel to a1 (expected a component orthogonal to a1)",
@@ -186,7 +186,7 @@ pub fn nearest_rotation(m: Mat3) -> Result<Mat3, RotationError> {
     }
     let a = m.as_dmat3();
     let scale = a.x_axis.abs().max_element().max(a.y_axis.abs().max_element()).max(a.z_axis.abs().max_element());
-    if !(scale > 0.0) {
+    if scale <= 0.0 {
         return Err(RotationError::Degenerate { input: "matrix", reason: "all entries are zero (expected rank >= 2)" });
     }
     // Scaling does not change the rotation; it keeps A^T A well inside f64's range.
@@ -194,7 +194,7 @@ pub fn nearest_rotation(m: Mat3) -> Result<Mat3, RotationError> {
     let (eigenvalues, v) = symmetric_eigen(a.transpose() * a);
     let sigma1 = libm::sqrt(eigenvalues[0].max(0.0));
     let sigma2 = libm::sqrt(eigenvalues[1].max(0.0));
-    if !(sigma2 > 1e-6 * sigma1) {
+    if sigma2 <= 1e-6 * sigma1 {
         return Err(RotationError::Degenerate { input: "matrix", reason: "rank below 2 (expected two non-zero singular values)" });
     }
     let (v1, v2, v3) = (v.x_axis, v.y_axis, v.z_axis);

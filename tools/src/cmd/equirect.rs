@@ -27,7 +27,9 @@ pub struct Args {
 
 /// `WxH` -> `(W, H)`.
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH (e.g. 224x224), found `{s}`"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WxH (e.g. 224x224), found `{s}`"))?;
     let p = |v: &str| v.trim().parse::<u32>().ok().filter(|&n| n > 0);
     match (p(w), p(h)) {
         (Some(w), Some(h)) => Ok((w, h)),
@@ -46,8 +48,11 @@ pub fn parse_fov(s: &str) -> Result<(f64, f64), String> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let calib = Calibration::load(&a.calib).with_context(|| format!("loading the calibration {}", a.calib.display()))?;
-    let img = image::open(&a.input).with_context(|| format!("reading {}", a.input.display()))?.to_rgb8();
+    let calib = Calibration::load(&a.calib)
+        .with_context(|| format!("loading the calibration {}", a.calib.display()))?;
+    let img = image::open(&a.input)
+        .with_context(|| format!("reading {}", a.input.display()))?
+        .to_rgb8();
     if (img.width(), img.height()) != (calib.width_px, calib.height_px) {
         bail!(
             "{}: image size {} x {} does not match the calibration {} ({} x {})",
@@ -59,7 +64,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             calib.height_px
         );
     }
-    let spec = EquirectSpec { width_px: a.size.0, height_px: a.size.1, fov_h_deg: a.fov.0, fov_v_deg: a.fov.1 };
+    let spec = EquirectSpec {
+        width_px: a.size.0,
+        height_px: a.size.1,
+        fov_h_deg: a.fov.0,
+        fov_v_deg: a.fov.1,
+    };
     let table = RemapTable::build(&calib, &spec).context("building the remap table")?;
     let valid = table.valid_count();
     let layout = FrameLayout {
@@ -71,8 +81,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut remapper = Remapper::new(table, layout)?;
     let mut out = vec![0u8; remapper.rgb8_len()];
     remapper.remap_rgb8(img.as_raw(), &mut out)?;
-    let eq = image::RgbImage::from_raw(spec.width_px, spec.height_px, out).context("equirect buffer size")?;
-    eq.save(&a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    let eq = image::RgbImage::from_raw(spec.width_px, spec.height_px, out)
+        .context("equirect buffer size")?;
+    eq.save(&a.output)
+        .with_context(|| format!("writing {}", a.output.display()))?;
     println!(
         "wrote {}: {} x {} equirect over {} x {} deg from {} ({} lens), {} of {} pixels inside the lens image",
         a.output.display(),

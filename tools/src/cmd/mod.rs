@@ -7,3 +7,5 @@ pub mod recording;
 pub mod tables;
 pub mod equirect;
 pub mod replay;
+pub mod profile;
+pub mod eval;

@@ -38,7 +38,8 @@ fn write_table(dir: &Path, name: &str, bytes: &[u8]) -> anyhow::Result<PathBuf> 
     let path = dir.join(name);
     let tmp = dir.join(format!(".{name}.tmp"));
     std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, &path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(path)
 }
 
@@ -58,8 +59,10 @@ fn describe(path: &Path, bytes: &[u8]) -> anyhow::Result<String> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let calib = Calibration::load(&a.calib).with_context(|| format!("loading the calibration {}", a.calib.display()))?;
-    let meta = ModelMeta::from_onnx(&a.model).with_context(|| format!("reading the model {}", a.model.display()))?;
+    let calib = Calibration::load(&a.calib)
+        .with_context(|| format!("loading the calibration {}", a.calib.display()))?;
+    let meta = ModelMeta::from_onnx(&a.model)
+        .with_context(|| format!("reading the model {}", a.model.display()))?;
     let mut spec = meta.equirect_spec();
     if let Some((w, h)) = a.size {
         if (w, h) != (spec.width_px, spec.height_px) {
@@ -95,7 +98,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             spec.len()
         ),
     )];
-    let epe_spec = epe::EpeSpec { equirect: spec, ..meta.epe_spec() };
+    let epe_spec = epe::EpeSpec {
+        equirect: spec,
+        ..meta.epe_spec()
+    };
     let dim = meta.epe_dim as usize;
     match meta.epe {
         EpeKind::None => {}
@@ -112,14 +118,26 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let mut used = index.index.clone();
             used.sort_unstable();
             used.dedup();
-            let note = format!("  {} tokens use {} of {} table rows", index.index.len(), used.len(), epe_spec.rows());
+            let note = format!(
+                "  {} tokens use {} of {} table rows",
+                index.index.len(),
+                used.len(),
+                epe_spec.rows()
+            );
             files.push(("epe_index.f2mt", index.to_table_bytes(meta.model_id)?, note));
             let tensor = index.gather(&meta.epe_table, dim)?;
-            files.push(("epe.f2mt", epe::tensor_table_bytes(&epe_spec, &tensor, dim, meta.model_id)?, String::new()));
+            files.push((
+                "epe.f2mt",
+                epe::tensor_table_bytes(&epe_spec, &tensor, dim, meta.model_id)?,
+                String::new(),
+            ));
         }
         EpeKind::Learned2d => {
             if epe_spec.tokens() != meta.tokens() {
-                bail!("--size changes the token count, but a learned2d table has exactly {} rows", meta.tokens());
+                bail!(
+                    "--size changes the token count, but a learned2d table has exactly {} rows",
+                    meta.tokens()
+                );
             }
             let bytes = epe::tensor_table_bytes(&epe_spec, &meta.epe_table, dim, meta.model_id)?;
             files.push(("epe.f2mt", bytes, "  the learned2d table itself".into()));

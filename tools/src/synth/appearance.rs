@@ -290,18 +290,40 @@ impl Subject {
     }
 }
 
+/// A 32-bit integer hash of a lattice point (multiply-xorshift; cheap enough per pixel).
+#[inline]
+pub fn hash32(x: i32, y: i32, z: i32, salt: u32) -> u32 {
+    let mut h = (x as u32).wrapping_mul(0x8DA6_B343)
+        ^ (y as u32).wrapping_mul(0xD816_3841)
+        ^ (z as u32).wrapping_mul(0xCB1A_B31F)
+        ^ salt.wrapping_mul(0x9E37_79B9);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x2C1B_3C6D);
+    h ^= h >> 12;
+    h = h.wrapping_mul(0x297A_2D39);
+    h ^ (h >> 15)
+}
+
 /// A hash of a lattice point to `[0, 1)`.
 #[inline]
 pub fn lattice(x: i32, y: i32, z: i32, salt: u32) -> f32 {
-    let h = mix64(((x as u32 as u64) << 42) ^ ((y as u32 as u64) << 21) ^ (z as u32 as u64) ^ ((salt as u64) << 63));
-    (h >> 40) as f32 * (1.0 / 16_777_216.0)
+    (hash32(x, y, z, salt) >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+/// `floor` without a libm call (x86-64's baseline has no rounding instruction), for
+/// `|x| < 2^31`; also the integer.
+#[inline]
+pub fn floor_i(x: f32) -> (f32, i32) {
+    let i = x as i32;
+    let i = if (i as f32) > x { i - 1 } else { i };
+    (i as f32, i)
 }
 
 /// Trilinear value noise in `[0, 1)`.
 pub fn value_noise3(p: Vec3, salt: u32) -> f32 {
-    let f = p.floor();
+    let ((fx, x), (fy, y), (fz, z)) = (floor_i(p.x), floor_i(p.y), floor_i(p.z));
+    let f = Vec3::new(fx, fy, fz);
     let t = p - f;
-    let (x, y, z) = (f.x as i32, f.y as i32, f.z as i32);
     let s = t * t * (Vec3::splat(3.0) - 2.0 * t);
     let mut acc = 0.0;
     for dz in 0..2 {
@@ -322,7 +344,8 @@ pub fn albedo(m: &Material, p: Vec3, salt: u32) -> [f32; 3] {
     let w = match m.pattern {
         Pattern::Solid => 0.0,
         Pattern::Stripes { period_m, duty } => {
-            let ph = (p.y / period_m).rem_euclid(1.0);
+            let q = p.y / period_m;
+            let ph = q - floor_i(q).0;
             if ph < duty {
                 1.0
             } else {
@@ -330,8 +353,8 @@ pub fn albedo(m: &Material, p: Vec3, salt: u32) -> [f32; 3] {
             }
         }
         Pattern::Checks { cell_m } => {
-            let c = (p / cell_m).floor();
-            ((c.x as i32 + c.y as i32 + c.z as i32) & 1) as f32
+            let c = p / cell_m;
+            ((floor_i(c.x).1 + floor_i(c.y).1 + floor_i(c.z).1) & 1) as f32
         }
         Pattern::Noise { scale_m } => {
             let n = 0.65 * value_noise3(p / scale_m, salt) + 0.35 * value_noise3(p / (0.37 * scale_m), salt ^ 1);

@@ -6,7 +6,7 @@
 //!   [`f2m_runtime::lens::Lens::project`] to well under a pixel (tested); ground truth is
 //!   always projected with the lens module itself.
 //! - [`Sensor`]: white balance, gain, vignetting (falling with the square of the angle
-//!   from the axis), additive noise (triangular, the sum of two uniforms), the black
+//!   from the axis), additive uniform noise (one byte per channel, scaled), the black
 //!   outside the lens's image circle, and the output formats (RGB24, GREY as full-range
 //!   BT.601 luma, YUYV as limited-range BT.601, the inverse of the runtime's decoder).
 
@@ -142,30 +142,20 @@ impl Sensor {
     /// Expose the canvas colours into packed RGB8 `out` (`width * height * 3`), pixels
     /// without a ray black. `theta2` is each pixel's `(theta / max_theta)^2`.
     pub fn expose(&self, rgb: &[[f32; 3]], rays: &Rays, theta2: &[f32], rng: &mut Pcg32, out: &mut [u8]) {
-        // The sum of two uniform bytes has standard deviation 255 * sqrt(2 / 12) = 104.1.
-        let k_noise = self.noise_sigma / 104.1;
-        let mut bits = 0u32;
-        let mut left = 0u32;
-        let mut draw = |rng: &mut Pcg32| -> f32 {
-            if left == 0 {
-                bits = rng.next_u32();
-                left = 2;
-            }
-            let v = (bits & 0xff) as f32 + ((bits >> 8) & 0xff) as f32 - 255.0;
-            bits >>= 16;
-            left -= 1;
-            v * k_noise
-        };
+        // Uniform noise from one byte per channel: standard deviation 256 / sqrt(12) = 73.9.
+        let k_noise = self.noise_sigma / 73.9;
         let g = [self.gain * self.white_balance[0], self.gain * self.white_balance[1], self.gain * self.white_balance[2]];
         for (((px, o), &valid), &t2) in rgb.iter().zip(out.chunks_exact_mut(3)).zip(rays.valid.iter()).zip(theta2.iter()) {
             if !valid {
                 o.fill(0);
                 continue;
             }
+            let bits = rng.next_u32();
             let v = 1.0 - self.vignette * t2;
-            for c in 0..3 {
-                let x = px[c] * g[c] * v + draw(rng);
-                o[c] = x.clamp(0.0, 255.0) as u8;
+            for (c, oc) in o.iter_mut().enumerate() {
+                let n = ((bits >> (8 * c)) & 0xff) as f32 - 127.5;
+                let x = px[c] * g[c] * v + n * k_noise;
+                *oc = x.clamp(0.0, 255.0) as u8;
             }
         }
     }

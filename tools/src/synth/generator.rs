@@ -312,9 +312,9 @@ impl<'a> Generator<'a> {
         let ground = |p: Vec3| Vec2::new(p.x + offset.x, p.z + offset.z);
         let height = |p: Vec3| (p.y + offset.y).max(0.0);
         let blobs = [
-            Blob { xz_m: ground(joints_model[j::PELVIS]), radius_m: 0.28, strength: 0.3 },
-            Blob { xz_m: ground(joints_model[j::L_FOOT]), radius_m: 0.09, strength: 0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp() },
-            Blob { xz_m: ground(joints_model[j::R_FOOT]), radius_m: 0.09, strength: 0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp() },
+            Blob::new(ground(joints_model[j::PELVIS]), 0.28, 0.3),
+            Blob::new(ground(joints_model[j::L_FOOT]), 0.09, 0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp()),
+            Blob::new(ground(joints_model[j::R_FOOT]), 0.09, 0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp()),
         ];
         // The held object: in the hand's frame, out along the hand and under the palm.
         let held_from_world = st.scene.held.map(|(size, _)| {

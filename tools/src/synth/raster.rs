@@ -282,8 +282,9 @@ mod tests {
             draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &faces, &LIGHT, &mut scratch);
             let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() < 1e-3);
             assert!(close(canvas.rgb[16 * 32 + 16], [250.0, 0.0, 0.0]), "{:?}", canvas.rgb[16 * 32 + 16]);
-            assert!((canvas.depth_m[16 * 32 + 16] - 1.0).abs() < 1e-5);
-            assert!(close(canvas.rgb[16 * 32 + 8], [10.0, 10.0, 10.0]));
+            // Distance along the ray, interpolated between the corners (at 1.005 m).
+            assert!((canvas.depth_m[16 * 32 + 16] - 1.0).abs() < 0.01);
+            assert!(close(canvas.rgb[16 * 32 + 13], [10.0, 10.0, 10.0]), "{:?}", canvas.rgb[16 * 32 + 13]);
         }
     }
 

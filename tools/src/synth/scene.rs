@@ -17,7 +17,7 @@
 
 use glam::{Affine3A, Mat3, Vec2, Vec3, Vec3A};
 
-use super::appearance::{cloth_colour, hsv, lattice};
+use super::appearance::{cloth_colour, floor_i, hash32, hsv, lattice};
 use super::raster::Canvas;
 use super::rng::Pcg32;
 
@@ -161,8 +161,15 @@ impl SceneBox {
 #[derive(Clone, Copy, Debug)]
 pub struct Blob {
     pub xz_m: Vec2,
-    pub radius_m: f32,
+    /// `1 / (2 radius)^2`, per square metre.
+    pub inv_4r2: f32,
     pub strength: f32,
+}
+
+impl Blob {
+    pub fn new(xz_m: Vec2, radius_m: f32, strength: f32) -> Self {
+        Self { xz_m, inv_4r2: 0.25 / (radius_m * radius_m), strength }
+    }
 }
 
 /// The room and its contents for one clip.
@@ -374,7 +381,7 @@ impl Scene {
         }
 
         let w = rays.width;
-        let (rmin, rmax) = (self.room_min_m, self.room_max_m);
+        let (rmin_a, rmax_a, cam_a) = (Vec3A::from(self.room_min_m), Vec3A::from(self.room_max_m), Vec3A::from(cam_w));
         for (ti, t) in rays.tiles.iter().enumerate() {
             if !t.any_valid {
                 continue;
@@ -408,15 +415,20 @@ impl Scene {
                     }
                     // The room (the camera is inside it): exit distance of the slab.
                     let rw = rot_wc * r;
-                    let (tx, fx) = slab_exit(cam_w.x, rw.x, rmin.x, rmax.x, 0);
-                    let (ty, fy) = slab_exit(cam_w.y, rw.y, rmin.y, rmax.y, 2);
-                    let (tz, fz) = slab_exit(cam_w.z, rw.z, rmin.z, rmax.z, 4);
-                    let (t_room, face) = if tx <= ty && tx <= tz {
-                        (tx, fx)
-                    } else if ty <= tz {
-                        (ty, fy)
+                    let d = Vec3A::from(rw);
+                    let pos = d.cmpgt(Vec3A::ZERO);
+                    let bound = Vec3A::select(pos, rmax_a, rmin_a);
+                    // Inside the room every exit distance is positive; the rest (a zero
+                    // component) become infinite.
+                    let t3 = (bound - cam_a) / d;
+                    let t3 = Vec3A::select(t3.cmpgt(Vec3A::ZERO), t3, Vec3A::INFINITY);
+                    let base_face = |axis: usize, positive: bool| 2 * axis + positive as usize;
+                    let (t_room, face) = if t3.x <= t3.y && t3.x <= t3.z {
+                        (t3.x, base_face(0, rw.x > 0.0))
+                    } else if t3.y <= t3.z {
+                        (t3.y, base_face(1, rw.y > 0.0))
                     } else {
-                        (tz, fz)
+                        (t3.z, base_face(2, rw.z > 0.0))
                     };
                     let t_hit = best_t.min(t_room);
                     if !(t_hit < depth) {
@@ -456,8 +468,9 @@ impl Scene {
             // Skirting board.
             return [self.wall.a[0] * 0.55, self.wall.a[1] * 0.55, self.wall.a[2] * 0.55];
         }
-        let n = value_noise2(u * 3.0, h * 3.0, self.salt ^ 0x55);
-        let k = 0.93 + 0.07 * n;
+        // Panels 1.2 m wide, each a little lighter or darker.
+        let (_, panel) = floor_i(u * (1.0 / 1.2));
+        let k = 0.93 + 0.07 * (hash32(panel, 0, 0, self.salt ^ 0x55) >> 8) as f32 * (1.0 / 16_777_216.0);
         [self.wall.a[0] * k, self.wall.a[1] * k, self.wall.a[2] * k]
     }
 
@@ -465,20 +478,20 @@ impl Scene {
         let (a, b) = (self.floor.a, self.floor.b);
         let (wt, detail) = match self.floor_pattern {
             FloorPattern::Tiles { size_m, grout_m } => {
-                let (cu, cv) = ((u / size_m).floor(), (v / size_m).floor());
+                let ((cu, iu), (cv, iv)) = (floor_i(u / size_m), floor_i(v / size_m));
                 let (fu, fv) = (u - cu * size_m, v - cv * size_m);
                 let grout = fu < grout_m || fv < grout_m;
                 let aa = (grout_m * 2.0 / footprint_m.max(1e-4)).min(1.0);
-                let jitter = lattice(cu as i32, cv as i32, 0, self.salt);
-                let tile = 0.35 * jitter + if ((cu as i32 + cv as i32) & 1) == 0 { 0.0 } else { 0.5 };
+                let jitter = lattice(iu, iv, 0, self.salt);
+                let tile = 0.35 * jitter + if ((iu + iv) & 1) == 0 { 0.0 } else { 0.5 };
                 let g = if grout { 1.0 } else { 0.0 };
                 (tile * (1.0 - g * aa) + g * aa * 1.6, 1.0)
             }
             FloorPattern::Planks { width_m, length_m } => {
-                let row = (v / width_m).floor();
-                let off = lattice(row as i32, 7, 0, self.salt) * length_m;
-                let col = ((u + off) / length_m).floor();
-                let plank = lattice(row as i32, col as i32, 1, self.salt);
+                let (row, irow) = floor_i(v / width_m);
+                let off = lattice(irow, 7, 0, self.salt) * length_m;
+                let (_, icol) = floor_i((u + off) / length_m);
+                let plank = lattice(irow, icol, 1, self.salt);
                 let fv = v - row * width_m;
                 let seam = (fv < 0.004) as i32 as f32 * (0.008 / footprint_m.max(1e-4)).min(1.0);
                 let grain = tri((u + off) * 9.0 + plank * 5.0 + 2.0 * value_noise2(u * 2.0, v * 20.0, self.salt));
@@ -501,8 +514,9 @@ impl Scene {
         let wt = wt.clamp(0.0, 1.0);
         let mut shadow = 1.0f32;
         for bl in blobs {
-            let d2 = (Vec2::new(u, v) - bl.xz_m).length_squared() / (bl.radius_m * bl.radius_m);
-            let f = 1.0 / (1.0 + d2);
+            // (1 - d^2 / (2 r)^2)^2 inside twice the radius: soft, no division.
+            let d2 = (Vec2::new(u, v) - bl.xz_m).length_squared() * bl.inv_4r2;
+            let f = (1.0 - d2).max(0.0);
             shadow -= bl.strength * f * f;
         }
         let k = shadow.max(0.25) * detail;
@@ -523,21 +537,8 @@ fn box_colour(b: &SceneBox, face: usize, p: Vec3, salt: u32) -> [f32; 3] {
 /// A triangle wave in `[0, 1]` with period 1.
 #[inline]
 fn tri(x: f32) -> f32 {
-    let f = x - x.floor();
+    let f = x - floor_i(x).0;
     1.0 - (2.0 * f - 1.0).abs()
-}
-
-/// Distance to where the ray `o + t d` leaves the slab `[lo, hi]` along one axis, and
-/// the face index (`face_base` for `lo`, `face_base + 1` for `hi`).
-#[inline]
-fn slab_exit(o: f32, d: f32, lo: f32, hi: f32, face_base: usize) -> (f32, usize) {
-    if d > 1e-9 {
-        ((hi - o) / d, face_base + 1)
-    } else if d < -1e-9 {
-        ((lo - o) / d, face_base)
-    } else {
-        (f32::INFINITY, face_base)
-    }
 }
 
 /// Entry distance and face (`0..6`: -x, +x, -y, +y, -z, +z) of a ray from outside an
@@ -571,10 +572,9 @@ fn ray_box(o: Vec3, d: Vec3, half: Vec3) -> Option<(f32, usize)> {
 /// Bilinear value noise in `[0, 1)`.
 #[inline]
 pub fn value_noise2(u: f32, v: f32, salt: u32) -> f32 {
-    let (fu, fv) = (u.floor(), v.floor());
+    let ((fu, x), (fv, y)) = (floor_i(u), floor_i(v));
     let (tu, tv) = (u - fu, v - fv);
     let (su, sv) = (tu * tu * (3.0 - 2.0 * tu), tv * tv * (3.0 - 2.0 * tv));
-    let (x, y) = (fu as i32, fv as i32);
     let a = lattice(x, y, 0, salt);
     let b = lattice(x + 1, y, 0, salt);
     let c = lattice(x, y + 1, 0, salt);

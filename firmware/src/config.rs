@@ -1,0 +1,133 @@
+//! The daemon's configuration: a TOML file (`--config`, documented in
+//! `firmware/fish2meshd.example.toml`) with command-line flags on top.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::Deserialize;
+
+use crate::link::LinkSpec;
+use crate::source::SourceSpec;
+use crate::Cli;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    source: Option<String>,
+    link: Option<String>,
+    model: Option<PathBuf>,
+    calib: Option<PathBuf>,
+    body: Option<PathBuf>,
+    tables: Option<PathBuf>,
+    frames: Option<u64>,
+    heartbeat_ms: Option<u64>,
+    pace: Option<bool>,
+    slow_ms: Option<u64>,
+    camera: Option<CameraFile>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraFile {
+    format: Option<String>,
+    width_px: Option<u32>,
+    height_px: Option<u32>,
+    fps: Option<u32>,
+    buffers: Option<u32>,
+    timeout_ms: Option<u64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct CameraConfig {
+    pub format: String,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fps: u32,
+    pub buffers: u32,
+    pub timeout_ms: u64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub source: SourceSpec,
+    pub link: LinkSpec,
+    pub model: PathBuf,
+    pub calib: PathBuf,
+    pub body: PathBuf,
+    pub tables: Option<PathBuf>,
+    pub frames: Option<u64>,
+    pub heartbeat_ms: u64,
+    pub pace: bool,
+    pub slow_ms: Option<u64>,
+    pub camera: CameraConfig,
+}
+
+/// The shipped model: the quantised edge graph, else its f32 form.
+fn default_model() -> PathBuf {
+    for m in ["models/edge/edge_int8.onnx", "models/edge/edge_f32.onnx"] {
+        if Path::new(m).exists() {
+            return PathBuf::from(m);
+        }
+    }
+    PathBuf::from("models/edge/edge_int8.onnx")
+}
+
+pub struct Partial {
+    file: FileConfig,
+    path: Option<PathBuf>,
+}
+
+impl Config {
+    pub fn load(path: Option<&Path>) -> Result<Partial> {
+        let file = match path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                toml::from_str(&text).with_context(|| format!("{}: invalid configuration", p.display()))?
+            }
+            None => FileConfig::default(),
+        };
+        Ok(Partial { file, path: path.map(Path::to_path_buf) })
+    }
+}
+
+impl Partial {
+    pub fn with_cli(self, cli: &Cli) -> Result<Config> {
+        let f = self.file;
+        let name = self.path.as_ref().map_or("(no config file)".to_string(), |p| p.display().to_string());
+        let source = match (&cli.source, &f.source) {
+            (Some(s), _) => s.clone(),
+            (None, Some(s)) => s.parse().map_err(|e: String| anyhow::anyhow!("{name}: source: {e}"))?,
+            (None, None) => bail!("--source is required (or `source` in the config file)"),
+        };
+        let link = match (&cli.link, &f.link) {
+            (Some(l), _) => l.clone(),
+            (None, Some(l)) => l.parse().map_err(|e: String| anyhow::anyhow!("{name}: link: {e}"))?,
+            (None, None) => bail!("--link is required (or `link` in the config file)"),
+        };
+        let cam = f.camera.unwrap_or_default();
+        let camera = CameraConfig {
+            format: cli.format.clone().or(cam.format).unwrap_or_else(|| "yuyv".into()),
+            width_px: cam.width_px.unwrap_or(256),
+            height_px: cam.height_px.unwrap_or(256),
+            fps: cli.fps.or(cam.fps).unwrap_or(30),
+            buffers: cam.buffers.unwrap_or(4),
+            timeout_ms: cam.timeout_ms.unwrap_or(1000),
+        };
+        if camera.fps == 0 || camera.buffers < 2 {
+            bail!("{name}: camera.fps must be > 0 and camera.buffers >= 2");
+        }
+        Ok(Config {
+            source,
+            link,
+            model: cli.model.clone().or(f.model).unwrap_or_else(default_model),
+            calib: cli.calib.clone().or(f.calib).unwrap_or_else(|| PathBuf::from("calib/default.toml")),
+            body: cli.body.clone().or(f.body).unwrap_or_else(|| PathBuf::from("models/body/open_body.npz")),
+            tables: cli.tables.clone().or(f.tables),
+            frames: cli.frames.or(f.frames),
+            heartbeat_ms: f.heartbeat_ms.unwrap_or(1000).max(10),
+            pace: !cli.no_pace && f.pace.unwrap_or(true),
+            slow_ms: cli.slow_ms.or(f.slow_ms),
+            camera,
+        })
+    }
+}

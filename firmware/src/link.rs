@@ -1,0 +1,177 @@
+//! The daemon's side of the joints link: UDP datagrams or COBS frames on a byte link.
+//!
+//! `--link udp:<host>:<port>` sends one packet per datagram (never blocks; a full socket
+//! buffer drops the packet and counts it). `--link serial:<path>[@baud]` writes COBS
+//! frames: to a UART through `linux-embedded-hal`'s `Serial` (any `embedded_hal_nb`
+//! serial writer, adapted to `embedded_io::Write` here), or, for a path that is not a
+//! tty (a qemu chardev file, a FIFO), straight to the file.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use f2m_runtime::link::{FramedWriter, Message, UdpLink};
+
+/// The `--link` argument.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LinkSpec {
+    Udp { peer: String },
+    Serial { path: PathBuf, baud: u32 },
+}
+
+impl std::str::FromStr for LinkSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if let Some(p) = s.strip_prefix("udp:") {
+            if p.rsplit_once(':').is_none_or(|(_, port)| port.parse::<u16>().is_err()) {
+                return Err(format!("--link `{s}`: expected `udp:<host>:<port>`"));
+            }
+            Ok(LinkSpec::Udp { peer: p.to_string() })
+        } else if let Some(p) = s.strip_prefix("serial:") {
+            let (path, baud) = match p.rsplit_once('@') {
+                Some((path, b)) => (
+                    path,
+                    b.parse::<u32>()
+                        .map_err(|_| format!("--link `{s}`: baud `{b}` is not a number"))?,
+                ),
+                None => (p, 115_200),
+            };
+            if path.is_empty() {
+                return Err(format!("--link `{s}`: expected `serial:<path>[@baud]`"));
+            }
+            Ok(LinkSpec::Serial { path: PathBuf::from(path), baud })
+        } else {
+            Err(format!(
+                "--link `{s}`: expected `udp:<host>:<port>` or `serial:<path>[@baud]`"
+            ))
+        }
+    }
+}
+
+/// `std::io::Write` seen as `embedded_io::Write`.
+pub struct StdWrite<W>(pub W);
+
+#[derive(Debug)]
+pub struct IoError(pub std::io::Error);
+
+impl embedded_io::Error for IoError {
+    fn kind(&self) -> embedded_io::ErrorKind {
+        match self.0.kind() {
+            std::io::ErrorKind::Interrupted => embedded_io::ErrorKind::Interrupted,
+            std::io::ErrorKind::TimedOut => embedded_io::ErrorKind::TimedOut,
+            std::io::ErrorKind::BrokenPipe => embedded_io::ErrorKind::BrokenPipe,
+            _ => embedded_io::ErrorKind::Other,
+        }
+    }
+}
+
+impl<W: std::io::Write> embedded_io::ErrorType for StdWrite<W> {
+    type Error = IoError;
+}
+
+impl<W: std::io::Write> embedded_io::Write for StdWrite<W> {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, IoError> {
+        self.0.write(buf).map_err(IoError)
+    }
+    fn flush(&mut self) -> Result<(), IoError> {
+        self.0.flush().map_err(IoError)
+    }
+}
+
+/// An `embedded_hal_nb` serial writer (`linux_embedded_hal::Serial`) as
+/// `embedded_io::Write`: each byte is written with `linux_embedded_hal::nb::block!`.
+pub struct NbSerial<S>(pub S);
+
+#[derive(Debug)]
+pub struct NbError(pub String);
+
+impl embedded_io::Error for NbError {
+    fn kind(&self) -> embedded_io::ErrorKind {
+        embedded_io::ErrorKind::Other
+    }
+}
+
+impl<S: embedded_hal_nb::serial::Write<u8>> embedded_io::ErrorType for NbSerial<S> {
+    type Error = NbError;
+}
+
+impl<S: embedded_hal_nb::serial::Write<u8>> embedded_io::Write for NbSerial<S> {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, NbError> {
+        for &b in buf {
+            linux_embedded_hal::nb::block!(self.0.write(b)).map_err(|e| NbError(format!("{e:?}")))?;
+        }
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), NbError> {
+        linux_embedded_hal::nb::block!(self.0.flush()).map_err(|e| NbError(format!("{e:?}")))
+    }
+}
+
+pub enum Link {
+    Udp(UdpLink),
+    File(FramedWriter<StdWrite<std::fs::File>>),
+    Uart(FramedWriter<NbSerial<linux_embedded_hal::Serial>>),
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LinkCounters {
+    pub sent: u64,
+    pub failed: u64,
+}
+
+fn is_tty(path: &std::path::Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::metadata(path).map(|m| m.file_type().is_char_device()).unwrap_or(false)
+        && path.to_str().is_some_and(|p| p.starts_with("/dev/tty") || p.starts_with("/dev/serial"))
+}
+
+impl Link {
+    pub fn open(spec: &LinkSpec) -> Result<Link, String> {
+        match spec {
+            LinkSpec::Udp { peer } => UdpLink::connect(peer).map(Link::Udp).map_err(|e| e.to_string()),
+            LinkSpec::Serial { path, baud } if is_tty(path) => {
+                let s = linux_embedded_hal::Serial::open(path.display().to_string(), *baud)
+                    .map_err(|e| format!("{}: cannot open the serial port at {baud} baud: {e}", path.display()))?;
+                Ok(Link::Uart(FramedWriter::new(NbSerial(s))))
+            }
+            LinkSpec::Serial { path, .. } => {
+                let f = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .map_err(|e| format!("{}: cannot open the byte link: {e}", path.display()))?;
+                Ok(Link::File(FramedWriter::new(StdWrite(f))))
+            }
+        }
+    }
+
+    /// Send one message stamped `ts_emit_ns`. Errors are returned for the caller to
+    /// count; a dropped datagram is not fatal.
+    pub fn send(&mut self, ts_emit_ns: u64, m: &Message) -> Result<u32, String> {
+        match self {
+            Link::Udp(u) => u.send(ts_emit_ns, m).map_err(|e| e.to_string()),
+            Link::File(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
+            Link::Uart(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
+        }
+    }
+
+    /// Push everything handed to the link out (on shutdown).
+    pub fn flush(&mut self) -> Result<(), String> {
+        match self {
+            Link::Udp(_) => Ok(()),
+            Link::File(w) => {
+                w.flush().map_err(|e| format!("{e:?}"))?;
+                w.inner_mut().0.sync_all().map_err(|e| e.to_string())
+            }
+            Link::Uart(w) => w.flush().map_err(|e| format!("{e:?}")),
+        }
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        let _ = self.flush();
+        if let Link::File(w) = self {
+            let _ = w.inner_mut().0.flush();
+        }
+    }
+}

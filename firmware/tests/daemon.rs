@@ -1,0 +1,127 @@
+//! fish2meshd end to end on this host: a recording source, the UDP link on loopback, a
+//! receiver in the test. Uses the fixed-random-weights fixture graph (the shipped model
+//! is exercised by the replay tests); what is checked here is the daemon: packets,
+//! counters, scheduling under a slow model, and shutdown.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use f2m_runtime::link::{Message, UdpReceiver};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn daemon(port: u16, extra: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fish2meshd"));
+    c.current_dir(root())
+        .arg("--source")
+        .arg(format!("recording:{}", root().join("tests/fixtures/replay_small.f2mrec").display()))
+        .arg("--link")
+        .arg(format!("udp:127.0.0.1:{port}"))
+        .arg("--model")
+        .arg(root().join("tests/fixtures/random_edge.onnx"))
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+struct Received {
+    poses: Vec<f2m_runtime::link::Pose>,
+    status: u32,
+    heartbeats: u32,
+    gaps: u64,
+    corrupt: u64,
+}
+
+fn drain(rx: &mut UdpReceiver, until: impl Fn(&Received) -> bool, limit: Duration) -> Received {
+    let mut r = Received { poses: vec![], status: 0, heartbeats: 0, gaps: 0, corrupt: 0 };
+    let t0 = Instant::now();
+    while t0.elapsed() < limit && !until(&r) {
+        if let Ok(Some(a)) = rx.recv(Some(Duration::from_millis(50))) {
+            match a.repr.message {
+                Message::Pose(p) => r.poses.push(p),
+                Message::Status(_) => r.status += 1,
+                Message::Heartbeat(_) => r.heartbeats += 1,
+            }
+        }
+    }
+    let st = rx.stats();
+    r.gaps = st.gaps;
+    r.corrupt = st.corrupt;
+    r
+}
+
+fn summary_count(stderr: &str, key: &str) -> Option<u64> {
+    // "... 12 poses emitted; ..."
+    let line = stderr.lines().rev().find(|l| l.contains("poses emitted"))?;
+    if key == "poses" {
+        return line.split("fish2meshd: ").nth(1)?.split_whitespace().next()?.parse().ok();
+    }
+    let i = line.find(key)?;
+    line[i + key.len()..].split_whitespace().next()?.trim_end_matches(';').parse().ok()
+}
+
+#[test]
+fn emits_every_frame_then_stops() {
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let out = daemon(port, &["--frames", "4", "--no-pace"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "fish2meshd failed: {stderr}");
+    let r = drain(&mut rx, |r| r.poses.len() >= 4 && r.status >= 2, Duration::from_secs(5));
+    assert_eq!(r.poses.len(), 4, "{stderr}");
+    assert!(r.status >= 2, "a status at start and one at shutdown: {}", r.status);
+    assert_eq!(r.corrupt, 0);
+    assert_eq!(r.gaps, 0);
+    for p in &r.poses {
+        assert!(p.joints_in_head_m.iter().flatten().all(|v| v.is_finite()));
+        assert!(p.rotations.is_some() && p.betas.is_some());
+        assert!((0.0..=1.0).contains(&p.confidence));
+    }
+    assert_eq!(summary_count(&stderr, "poses"), Some(4), "{stderr}");
+}
+
+#[test]
+fn sigterm_mid_stream_loses_nothing_handed_to_the_link() {
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let mut child = daemon(port, &["--loop"]).spawn().unwrap();
+    // Let some poses flow, then stop the daemon.
+    let r1 = drain(&mut rx, |r| r.poses.len() >= 6, Duration::from_secs(60));
+    assert!(r1.poses.len() >= 6, "no poses before SIGTERM");
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    use std::io::Read;
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    assert!(status.success(), "exit after SIGTERM: {status:?}\n{stderr}");
+    let r2 = drain(&mut rx, |_| false, Duration::from_millis(500));
+    let received = (r1.poses.len() + r2.poses.len()) as u64;
+    let emitted = summary_count(&stderr, "poses").expect("summary line");
+    assert_eq!(received, emitted, "every pose handed to the link arrived\n{stderr}");
+    assert!(r2.status >= 1 || r1.status >= 2, "final status packet");
+    assert_eq!(r1.gaps + r2.gaps, 0);
+}
+
+#[test]
+fn slow_inference_drops_stale_frames_and_keeps_latency_bounded() {
+    // The recording plays at 30 fps; inference is made 100 ms slower than that.
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let out = daemon(port, &["--loop", "--frames", "12", "--slow-ms", "100"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stale = summary_count(&stderr, "stale dropped").expect("stale count");
+    assert!(stale >= 12, "frames arriving during slow inference are dropped as stale: {stale}\n{stderr}");
+    let p99 = summary_count(&stderr, "p99").expect("p99");
+    // Capture -> emit stays within one inference (plus the artificial 100 ms) and a
+    // frame period, instead of growing with the backlog.
+    assert!(p99 < 1_000_000, "p99 capture->emit {p99} us\n{stderr}");
+    let r = drain(&mut rx, |r| r.poses.len() >= 12, Duration::from_secs(5));
+    assert_eq!(r.poses.len(), 12);
+    eprintln!("{}", stderr.lines().last().unwrap_or(""));
+}

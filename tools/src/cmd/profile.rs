@@ -1,0 +1,470 @@
+//! `f2m profile <recording>`: per-stage latency of the device pipeline on recorded frames.
+//!
+//! What is measured, per frame (after `--warmup` frames that are run and not counted):
+//! - `decode_remap`, `inference`, `smpl_decode`: the pipeline's own stage timers
+//!   ([`f2m_runtime::pipeline::StageTimes`]).
+//! - `emit`: building the link's pose packet from the [`Pose`] (joints in the head frame,
+//!   quaternions, betas, as `fish2meshd` does) and encoding it into a stack buffer
+//!   (`Repr::write_to`, CRC included); no socket.
+//! - `end_to_end`: from the moment the frame's bytes are in memory (after the recording
+//!   read, which stands in for the camera's dequeue) to after the packet is encoded.
+//!
+//! Histograms are HdrHistogram (1 us to 60 s, 3 significant digits), recorded with
+//! coordinated-omission correction at the recording's frame period (the median interval
+//! of its capture timestamps): a frame that took `k` periods also stands for the `k - 1`
+//! frames that would have queued behind it.
+//!
+//! Frames are run back to back, not paced. `dropped` is what a latest-frame scheduler
+//! (the daemon's) would have dropped had the frames arrived at the recorded period with
+//! the measured end-to-end times (a replay of the schedule, `dropped_stale`), plus the
+//! frames skipped as corrupt or failed by the pipeline. `fps` is frames processed per
+//! second of wall time (for `--vs`, per second of that pipeline's own end-to-end time).
+//! `jitter_us` is the standard deviation of the end-to-end time, which back to back is
+//! the standard deviation of the interval between consecutive emits.
+//!
+//! `--vs <model>` builds a second pipeline and runs both on every frame, alternating which
+//! goes first, so that both see the same frames, caches and thermal state.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use f2m_runtime::link::wire::{Message, Pose as PosePacket, Repr, MAX_PACKET_LEN};
+use f2m_runtime::pipeline::{Pipeline, Pose};
+use f2m_runtime::recording::Reader;
+use glam::{Mat3, Quat};
+use hdrhistogram::Histogram;
+use serde_json::{json, Value};
+
+use crate::session;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The recording (`.f2mrec`). Live cameras (`v4l:/dev/videoN`) are profiled on the
+    /// device with `fish2meshd`.
+    pub recording: String,
+    /// Model (ONNX or tract NNEF); default: the shipped edge model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
+    #[arg(long)]
+    pub body: Option<PathBuf>,
+    /// Directory with `remap.f2mt` and `epe.f2mt` for this recording's lens.
+    #[arg(long)]
+    pub tables: Option<PathBuf>,
+    /// Frames to measure (the recording is looped when it is shorter); default: its length.
+    #[arg(long)]
+    pub frames: Option<u32>,
+    /// Frames run before measuring (not counted).
+    #[arg(long, default_value_t = 3)]
+    pub warmup: u32,
+    /// Write the statistics as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write a latency timeline and per-stage histograms as SVG here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// A second model to compare against, run interleaved frame by frame.
+    #[arg(long)]
+    pub vs: Option<PathBuf>,
+}
+
+/// Stage names, in table and JSON order.
+pub const STAGES: [&str; 5] = ["decode_remap", "inference", "smpl_decode", "emit", "end_to_end"];
+const N_STAGES: usize = STAGES.len();
+const E2E: usize = N_STAGES - 1;
+
+/// One pipeline's measurements.
+struct Run {
+    label: String,
+    pipeline: Pipeline,
+    pose: Pose,
+    hist: Vec<Histogram<u64>>,
+    /// Per measured frame, per stage, microseconds (for the plot and the jitter).
+    per_frame_us: Vec<[f32; N_STAGES]>,
+    failed: u32,
+    busy_s: f64,
+}
+
+impl Run {
+    fn new(label: String, pipeline: Pipeline, frames: usize) -> Result<Run> {
+        let mut hist = Vec::with_capacity(N_STAGES);
+        for _ in 0..N_STAGES {
+            hist.push(Histogram::new_with_bounds(1, 60_000_000, 3)?);
+        }
+        Ok(Run { label, pipeline, pose: Pose::default(), hist, per_frame_us: Vec::with_capacity(frames), failed: 0, busy_s: 0.0 })
+    }
+
+    /// Processes one frame; `record` false during warm-up.
+    fn step(&mut self, payload: &[u8], meta: &f2m_runtime::recording::FrameMeta, period_us: u64, record: bool) -> Result<()> {
+        let t0 = Instant::now();
+        if let Err(e) = self.pipeline.process(&meta.layout, payload, meta.v4l2_sequence, meta.ts_capture_ns, &mut self.pose) {
+            if record {
+                self.failed += 1;
+            }
+            eprintln!("{}: frame {}: skipped: {e}", self.label, meta.index);
+            return Ok(());
+        }
+        let t_emit = Instant::now();
+        let mut buf = [0u8; MAX_PACKET_LEN];
+        let repr = Repr { sequence: meta.v4l2_sequence, ts_emit_ns: 0, message: Message::Pose(pose_packet(&self.pose, &self.pipeline)) };
+        let bytes = repr.write_to(&mut buf);
+        std::hint::black_box(bytes);
+        let t_end = Instant::now();
+        if !record {
+            return Ok(());
+        }
+        let t = self.pose.times;
+        let emit_us = (t_end - t_emit).as_secs_f64() * 1e6;
+        let e2e_us = (t_end - t0).as_secs_f64() * 1e6;
+        let v = [t.remap_us, t.infer_us, t.decode_us, emit_us as f32, e2e_us as f32];
+        for (h, &x) in self.hist.iter_mut().zip(v.iter()) {
+            let us = (x.max(1.0) as u64).min(60_000_000);
+            h.record_correct(us, period_us).with_context(|| format!("recording {us} us"))?;
+        }
+        self.per_frame_us.push(v);
+        self.busy_s += e2e_us * 1e-6;
+        Ok(())
+    }
+}
+
+/// The link packet of a pose, as `fish2meshd` builds it: joints in the head frame,
+/// rotations as quaternions (the global orientation moved into the head frame), betas,
+/// the in-view fraction as confidence.
+fn pose_packet(pose: &Pose, pipeline: &Pipeline) -> PosePacket {
+    let head_from_cam = pipeline.calibration().cam_from_head.head_from_cam();
+    let mut joints = [[0.0f32; 3]; 24];
+    for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
+        *o = j.to_array();
+    }
+    let mut rotations = [[0.0f32; 4]; 24];
+    for (i, (o, r)) in rotations.iter_mut().zip(pose.rotations.iter()).enumerate() {
+        let r = if i == 0 { Mat3::from(head_from_cam.matrix3) * *r } else { *r };
+        *o = Quat::from_mat3(&r).normalize().to_array();
+    }
+    PosePacket {
+        ts_capture_ns: pose.ts_capture_ns,
+        confidence: pose.in_view_fraction.clamp(0.0, 1.0),
+        joints_in_head_m: joints,
+        rotations: Some(rotations),
+        betas: Some(pose.betas),
+    }
+}
+
+/// Frames a latest-frame scheduler drops when frame `i` arrives at `i * period` and the
+/// frame it takes needs `service_us[i]`.
+pub fn simulate_stale_drops(service_us: &[f64], period_us: f64) -> u32 {
+    let n = service_us.len();
+    let (mut free_at, mut next, mut dropped) = (0.0f64, 0usize, 0u32);
+    while next < n {
+        let start = free_at.max(next as f64 * period_us);
+        let arrived = if period_us > 0.0 { (start / period_us).floor() as usize } else { n - 1 };
+        let latest = arrived.clamp(next, n - 1);
+        dropped += (latest - next) as u32;
+        free_at = start + service_us.get(latest).copied().unwrap_or(0.0);
+        next = latest + 1;
+    }
+    dropped
+}
+
+struct Summary {
+    stages: Vec<[u64; 6]>,
+    fps: f64,
+    dropped_stale: u32,
+    jitter_us: f64,
+    frames: usize,
+}
+
+fn summarise(r: &Run, wall_s: f64, period_us: f64) -> Summary {
+    let stages = r
+        .hist
+        .iter()
+        .map(|h| {
+            if h.is_empty() {
+                [0; 6]
+            } else {
+                [h.min(), h.value_at_quantile(0.5), h.value_at_quantile(0.9), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max()]
+            }
+        })
+        .collect();
+    let e2e: Vec<f64> = r.per_frame_us.iter().map(|v| f64::from(v[E2E])).collect();
+    let n = e2e.len();
+    let mean = e2e.iter().sum::<f64>() / n.max(1) as f64;
+    let var = e2e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n.max(1) as f64;
+    let fps = if wall_s > 0.0 { n as f64 / wall_s } else { 0.0 };
+    Summary { stages, fps, dropped_stale: simulate_stale_drops(&e2e, period_us), jitter_us: var.sqrt(), frames: n }
+}
+
+fn print_table(label: &str, s: &Summary, corrupt: u32, failed: u32) {
+    println!("{label}");
+    println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", "stage (us)", "min", "p50", "p90", "p99", "p99.9", "max");
+    for (name, v) in STAGES.iter().zip(&s.stages) {
+        println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", name, v[0], v[1], v[2], v[3], v[4], v[5]);
+    }
+    println!(
+        "  {} frames, {:.1} fps sustained, jitter {:.0} us, dropped {} ({} stale at the recorded rate, {} corrupt, {} failed)",
+        s.frames,
+        s.fps,
+        s.jitter_us,
+        s.dropped_stale + corrupt + failed,
+        s.dropped_stale,
+        corrupt,
+        failed
+    );
+}
+
+fn summary_json(s: &Summary, corrupt: u32, failed: u32, period_us: u64) -> Value {
+    let mut stages = serde_json::Map::new();
+    for (name, v) in STAGES.iter().zip(&s.stages) {
+        stages.insert(
+            name.to_string(),
+            json!({"min_us": v[0], "p50_us": v[1], "p90_us": v[2], "p99_us": v[3], "p999_us": v[4], "max_us": v[5]}),
+        );
+    }
+    json!({
+        "stages": stages,
+        "fps": s.fps,
+        "dropped": s.dropped_stale + corrupt + failed,
+        "dropped_stale": s.dropped_stale,
+        "corrupt": corrupt,
+        "failed": failed,
+        "jitter_us": s.jitter_us,
+        "frames": s.frames,
+        "frame_period_us": period_us,
+    })
+}
+
+/// Median interval of the capture timestamps, microseconds (33 333 when unknown).
+fn frame_period_us(reader: &mut Reader) -> u64 {
+    let mut ts: Vec<u64> = (0..reader.frame_count()).filter_map(|i| reader.read_meta(i).ok()).map(|m| m.ts_capture_ns).collect();
+    ts.sort_unstable();
+    let mut d: Vec<u64> = ts.windows(2).map(|w| w[1] - w[0]).filter(|&x| x > 0).collect();
+    d.sort_unstable();
+    d.get(d.len() / 2).map_or(33_333, |&ns| (ns / 1000).max(1))
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.recording.starts_with("v4l:") {
+        bail!(
+            "`{}`: live profiling is done on the device: run `fish2meshd --source {}` and read its latency with `f2m receive`; `f2m profile` takes a recording (`.f2mrec`, record one with fish2meshd)",
+            a.recording,
+            a.recording
+        );
+    }
+    let path = PathBuf::from(a.recording.strip_prefix("recording:").unwrap_or(&a.recording));
+    let mut reader = Reader::open(&path).with_context(|| format!("opening the recording {}", path.display()))?;
+    let n_total = reader.frame_count();
+    if n_total == 0 {
+        bail!("{}: the recording holds no complete frame", path.display());
+    }
+    let period_us = frame_period_us(&mut reader);
+    let calib_text = reader.calibration_toml().to_string();
+    let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", path.display()))?.layout;
+    let body = a.body.clone().unwrap_or_else(session::default_body);
+    let n = a.frames.unwrap_or(n_total) as usize;
+    if n == 0 {
+        bail!("--frames 0: nothing to measure");
+    }
+    let mut models = vec![a.model.clone().unwrap_or_else(session::default_model)];
+    models.extend(a.vs.clone());
+    let mut runs = Vec::new();
+    for m in &models {
+        let calib = session::recording_calibration(&calib_text, &path)?;
+        let built = session::build_pipeline(m, &body, a.tables.as_deref(), calib, &format!("{} (stored calibration)", path.display()), layout)?;
+        let r = built.report;
+        println!(
+            "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",
+            m.display(),
+            r.meta_variant,
+            r.input_hw.1,
+            r.input_hw.0,
+            r.tables_from,
+            r.load_ms
+        );
+        runs.push(Run::new(m.display().to_string(), built.pipeline, n)?);
+    }
+    println!(
+        "{}: {n_total} frames, period {period_us} us; measuring {n} frames after {} warm-up{}",
+        path.display(),
+        a.warmup,
+        if n as u64 > u64::from(n_total) { " (looped)" } else { "" }
+    );
+
+    let mut buf = Vec::new();
+    let mut corrupt = 0u32;
+    let mut t_measure = None;
+    let total = a.warmup as usize + n;
+    for k in 0..total {
+        let record = k >= a.warmup as usize;
+        if record && t_measure.is_none() {
+            t_measure = Some(Instant::now());
+        }
+        let i = (k % n_total as usize) as u32;
+        let frame = match reader.read_frame(i, &mut buf) {
+            Ok(f) => f,
+            Err(e) if e.is_corrupt_frame() => {
+                if record {
+                    corrupt += 1;
+                }
+                eprintln!("frame {i}: skipped: {e}");
+                continue;
+            }
+            Err(e) => return Err(e).with_context(|| format!("{}: frame {i}", path.display())),
+        };
+        let meta = frame.meta;
+        let count = runs.len();
+        for j in 0..count {
+            // Alternate which pipeline goes first.
+            let idx = if k % 2 == 0 { j } else { count - 1 - j };
+            if let Some(r) = runs.get_mut(idx) {
+                r.step(frame.payload, &meta, period_us, record)?;
+            }
+        }
+    }
+    let wall_s = t_measure.map_or(0.0, |t| t.elapsed().as_secs_f64());
+
+    let mut summaries = Vec::new();
+    for r in &runs {
+        let own_s = if runs.len() > 1 { r.busy_s } else { wall_s };
+        let s = summarise(r, own_s, period_us as f64);
+        print_table(&format!("model {}", r.label), &s, corrupt, r.failed);
+        summaries.push(s);
+    }
+    if let (Some(s0), Some(s1)) = (summaries.first(), summaries.get(1)) {
+        println!("ratios ({} / {})", runs[1].label, runs[0].label);
+        println!("  {:<13} {:>9} {:>9}", "stage", "p50", "p99");
+        for (name, (a0, a1)) in STAGES.iter().zip(s0.stages.iter().zip(&s1.stages)) {
+            println!("  {:<13} {:>9.3} {:>9.3}", name, ratio(a1[1], a0[1]), ratio(a1[3], a0[3]));
+        }
+    }
+    if runs.iter().all(|r| r.per_frame_us.is_empty()) {
+        bail!("no frame of {} could be processed", path.display());
+    }
+
+    if let Some(p) = &a.json {
+        let mut root = match summaries.first() {
+            Some(s) => summary_json(s, corrupt, runs[0].failed, period_us),
+            None => json!({}),
+        };
+        if let Value::Object(m) = &mut root {
+            m.insert("model".into(), json!(runs[0].label));
+            if let (Some(s1), Some(r1), Some(s0)) = (summaries.get(1), runs.get(1), summaries.first()) {
+                let mut vs = summary_json(s1, corrupt, r1.failed, period_us);
+                if let Value::Object(v) = &mut vs {
+                    v.insert("model".into(), json!(r1.label));
+                }
+                m.insert("vs".into(), vs);
+                let mut ratios = serde_json::Map::new();
+                for (name, (a0, a1)) in STAGES.iter().zip(s0.stages.iter().zip(&s1.stages)) {
+                    ratios.insert(name.to_string(), json!({"p50": ratio(a1[1], a0[1]), "p99": ratio(a1[3], a0[3])}));
+                }
+                m.insert("ratios".into(), Value::Object(ratios));
+            }
+        }
+        std::fs::write(p, serde_json::to_string_pretty(&root)?).with_context(|| format!("writing {}", p.display()))?;
+        println!("json: {}", p.display());
+    }
+    if let Some(p) = &a.plot {
+        let svg = plot_svg(&runs);
+        std::fs::write(p, svg).with_context(|| format!("writing {}", p.display()))?;
+        println!("plot: {}", p.display());
+    }
+    Ok(())
+}
+
+fn ratio(num: u64, den: u64) -> f64 {
+    if den == 0 {
+        f64::NAN
+    } else {
+        num as f64 / den as f64
+    }
+}
+
+const COLOURS: [&str; N_STAGES] = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#d62728"];
+
+/// A hand-written SVG: per run, a timeline (one line per stage, frame index against
+/// microseconds) and one histogram per stage (40 linear bins between min and max).
+fn plot_svg(runs: &[Run]) -> String {
+    let (w, tl_h, hist_h, pad) = (960.0f64, 260.0f64, 140.0f64, 50.0f64);
+    let block_h = tl_h + hist_h + 3.0 * pad;
+    let total_h = block_h * runs.len() as f64;
+    let mut s = String::new();
+    let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{total_h}" font-family="sans-serif" font-size="11">"#);
+    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    for (ri, r) in runs.iter().enumerate() {
+        let y0 = ri as f64 * block_h + pad;
+        let _ = writeln!(s, r#"<text x="{pad}" y="{}" font-size="13">{} : latency per frame (us)</text>"#, y0 - 15.0, xml(&r.label));
+        let n = r.per_frame_us.len();
+        let ymax = r.per_frame_us.iter().flat_map(|v| v.iter()).fold(1.0f32, |m, &x| m.max(x)) as f64;
+        let (x_l, x_r) = (pad, w - pad);
+        let _ = writeln!(s, r##"<rect x="{x_l}" y="{y0}" width="{}" height="{tl_h}" fill="none" stroke="#888"/>"##, x_r - x_l);
+        for t in 0..=4 {
+            let v = ymax * f64::from(t) / 4.0;
+            let y = y0 + tl_h - tl_h * f64::from(t) / 4.0;
+            let _ = writeln!(s, r##"<text x="{}" y="{}" text-anchor="end">{:.0}</text><line x1="{x_l}" x2="{x_r}" y1="{y}" y2="{y}" stroke="#eee"/>"##, x_l - 4.0, y + 4.0, v);
+        }
+        let _ = writeln!(s, r#"<text x="{x_r}" y="{}" text-anchor="end">frame (0..{})</text>"#, y0 + tl_h + 14.0, n.saturating_sub(1));
+        for (st, colour) in COLOURS.iter().enumerate() {
+            let mut pts = String::new();
+            for (i, v) in r.per_frame_us.iter().enumerate() {
+                let x = x_l + (x_r - x_l) * i as f64 / (n.max(2) - 1) as f64;
+                let y = y0 + tl_h - tl_h * f64::from(v[st]) / ymax;
+                let _ = write!(pts, "{x:.1},{y:.1} ");
+            }
+            let _ = writeln!(s, r#"<polyline points="{pts}" fill="none" stroke="{colour}" stroke-width="1.2"/>"#);
+            let _ = writeln!(s, r#"<text x="{}" y="{}" fill="{colour}">{}</text>"#, x_l + 10.0 + 120.0 * st as f64, y0 + 14.0, STAGES[st]);
+        }
+        // Histograms.
+        let hy = y0 + tl_h + 2.0 * pad;
+        let hw = (w - 2.0 * pad) / N_STAGES as f64;
+        for (st, colour) in COLOURS.iter().enumerate() {
+            let vals: Vec<f64> = r.per_frame_us.iter().map(|v| f64::from(v[st])).collect();
+            let lo = vals.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = vals.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let hx = pad + hw * st as f64;
+            let _ = writeln!(s, r#"<text x="{hx}" y="{}">{} (us)</text>"#, hy - 6.0, STAGES[st]);
+            let _ = writeln!(s, r##"<rect x="{hx}" y="{hy}" width="{}" height="{hist_h}" fill="none" stroke="#888"/>"##, hw - 10.0);
+            if vals.is_empty() || !lo.is_finite() {
+                continue;
+            }
+            const BINS: usize = 40;
+            let mut bins = [0u32; BINS];
+            let span = (hi - lo).max(1e-9);
+            for v in &vals {
+                let b = (((v - lo) / span) * BINS as f64).floor() as usize;
+                if let Some(c) = bins.get_mut(b.min(BINS - 1)) {
+                    *c += 1;
+                }
+            }
+            let top = bins.iter().copied().max().unwrap_or(1).max(1) as f64;
+            let bw = (hw - 10.0) / BINS as f64;
+            for (b, &c) in bins.iter().enumerate() {
+                let bh = hist_h * f64::from(c) / top;
+                let _ = writeln!(s, r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="{colour}"/>"#, hx + bw * b as f64, hy + hist_h - bh, bw.max(0.5), bh);
+            }
+            let _ = writeln!(s, r#"<text x="{hx}" y="{}">{lo:.0}</text><text x="{}" y="{}" text-anchor="end">{hi:.0}</text>"#, hy + hist_h + 12.0, hx + hw - 10.0, hy + hist_h + 12.0);
+        }
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn xml(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::simulate_stale_drops;
+
+    #[test]
+    fn stale_drops_follow_the_latest_frame_schedule() {
+        // Fast enough: nothing dropped.
+        assert_eq!(simulate_stale_drops(&[10.0; 8], 33.0), 0);
+        // Frame 0 takes 2.5 periods: frames 1 and 2 arrive meanwhile, 1 is superseded by 2.
+        assert_eq!(simulate_stale_drops(&[82.5, 10.0, 10.0, 10.0], 33.0), 1);
+        // Every frame takes 3.5 periods: starts at frames 0, 3, 6, 8; 1, 2, 4, 5, 7 go.
+        assert_eq!(simulate_stale_drops(&[115.0; 9], 33.0), 5);
+    }
+}
