@@ -4,6 +4,7 @@
 //! except [`SyncPulse::pulse`], which holds the line high for the configured width with
 //! the given `DelayNs`. On the board the pins are `linux-embedded-hal` `CdevPin`s; in
 //! tests they are `embedded-hal-mock` pins.
+#![allow(dead_code)] // SyncPulse and the release() accessors are for board integrations.
 
 use embedded_hal::delay::DelayNs;
 use embedded_hal::digital::OutputPin;

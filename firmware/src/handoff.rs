@@ -1,3 +1,4 @@
+#![allow(dead_code)]
 //! Latest-frame-wins handoff between the capture thread and the inference thread.
 //!
 //! Contract:
@@ -104,6 +105,10 @@ impl Producer {
     pub fn close(&self) {
         self.mailbox.close()
     }
+    /// See [`Mailbox::wait_idle`]: `true` once the consumer has taken the latest frame.
+    pub fn wait_idle(&self, timeout: Duration) -> bool {
+        self.mailbox.wait_idle(timeout)
+    }
     pub fn stats(&self) -> MailboxStats {
         self.mailbox.stats()
     }
@@ -201,12 +206,31 @@ impl Mailbox {
         let len = g.slots[idx].len;
         let ptr = g.slots[idx].data.as_ptr();
         drop(g);
+        // Wake a producer waiting in `wait_idle`.
+        self.ready.notify_all();
         // SAFETY: slot `idx` is marked held, and `publish` never writes a held slot; the
         // slot vectors are never reallocated after `new`. Only the unique `Consumer` calls
         // `take`, through `&mut self`, and the returned `Taken` borrows that consumer, so
         // the slice is gone before the next `take` releases the slot.
         let bytes = unsafe { std::slice::from_raw_parts(ptr, len) };
         Ok(Some(Taken { info, bytes }))
+    }
+
+    /// Block until the latest frame has been taken (or `timeout`, or closed). A lossless
+    /// producer (a recording replayed as fast as possible) calls this before publishing,
+    /// so no frame is dropped as stale.
+    fn wait_idle(&self, timeout: Duration) -> bool {
+        let mut g = self.lock();
+        let deadline = std::time::Instant::now() + timeout;
+        while g.latest.is_some() && !g.closed {
+            let now = std::time::Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            let (ng, _) = self.ready.wait_timeout(g, deadline - now).unwrap_or_else(|p| p.into_inner());
+            g = ng;
+        }
+        true
     }
 
     /// Stop: wake the consumer, refuse further frames.
@@ -282,6 +306,21 @@ mod tests {
         let t2 = c.take(Duration::from_millis(10)).unwrap().unwrap();
         assert_eq!(t2.info.seq, 49);
         assert_eq!(t2.bytes, &[49; 4]);
+    }
+
+    #[test]
+    fn wait_idle_returns_once_taken() {
+        let (m, mut c) = channel(4);
+        assert!(m.wait_idle(Duration::from_millis(1)));
+        m.publish(info(1), &[1]).unwrap();
+        assert!(!m.wait_idle(Duration::from_millis(5)));
+        let p = {
+            let m = m.clone();
+            std::thread::spawn(move || m.wait_idle(Duration::from_secs(5)))
+        };
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(c.take(Duration::from_millis(10)).unwrap().is_some());
+        assert!(p.join().unwrap());
     }
 
     #[test]

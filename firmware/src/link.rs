@@ -82,7 +82,7 @@ impl<W: std::io::Write> embedded_io::Write for StdWrite<W> {
 pub struct NbSerial<S>(pub S);
 
 #[derive(Debug)]
-pub struct NbError(pub String);
+pub struct NbError(#[allow(dead_code)] pub String);
 
 impl embedded_io::Error for NbError {
     fn kind(&self) -> embedded_io::ErrorKind {
@@ -110,12 +110,6 @@ pub enum Link {
     Udp(UdpLink),
     File(FramedWriter<StdWrite<std::fs::File>>),
     Uart(FramedWriter<NbSerial<linux_embedded_hal::Serial>>),
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-pub struct LinkCounters {
-    pub sent: u64,
-    pub failed: u64,
 }
 
 fn is_tty(path: &std::path::Path) -> bool {

@@ -81,6 +81,10 @@ struct Cli {
     /// Artificial extra inference time per frame, ms (to test scheduling under load).
     #[arg(long)]
     slow_ms: Option<u64>,
+    /// Status LED as `<gpiochip>:<line>` (e.g. `/dev/gpiochip0:17`): steady while
+    /// tracking, 1 Hz blink without camera, 4 Hz on error.
+    #[arg(long)]
+    led: Option<String>,
     /// Print one line per pose on stderr.
     #[arg(long, short)]
     verbose: bool,
@@ -221,12 +225,18 @@ fn run() -> Result<()> {
     let (producer, mut consumer) = handoff::channel(capacity);
 
     // Capture thread.
+    // A recording replayed as fast as possible is lossless (the reader waits for the
+    // inference side); a camera or a paced recording is latest-frame-wins.
+    let lossless = matches!(cfg.source, SourceSpec::Recording { .. }) && !cfg.pace;
     let cap_shared = shared.clone();
     let capture = std::thread::Builder::new()
         .name("capture".into())
         .spawn(move || {
             let mut backoff = Duration::from_millis(100);
             while !STOP.load(Ordering::SeqCst) {
+                if lossless && !producer.wait_idle(Duration::from_millis(100)) {
+                    continue;
+                }
                 let mut publish_err = None;
                 let ev = source.next_frame(&mut |f| {
                     let info = FrameInfo { seq: f.seq, ts_capture_ns: f.ts_capture_ns, source_gap: f.gap };
@@ -249,7 +259,7 @@ fn run() -> Result<()> {
                         backoff = Duration::from_millis(100);
                         cap_shared.state.store(TrackingState::Tracking as u8, Ordering::Relaxed);
                     }
-                    SourceEvent::Dropped | SourceEvent::Timeout => {}
+                    SourceEvent::Dropped => {}
                     SourceEvent::End => break,
                     SourceEvent::Lost(why) => {
                         cap_shared.state.store(TrackingState::NoCamera as u8, Ordering::Relaxed);
@@ -280,6 +290,11 @@ fn run() -> Result<()> {
         })
         .context("starting the capture thread")?;
 
+    let mut led = match &cli.led {
+        Some(spec) => Some(gpio::StatusLed::new(open_led(spec)?)),
+        None => None,
+    };
+
     // Inference loop (this thread).
     let mut pose = Pose::default();
     let mut emitted = 0u64;
@@ -296,6 +311,17 @@ fn run() -> Result<()> {
             break;
         }
         let state = state_of(shared.state.load(Ordering::Relaxed));
+        if let Some(l) = led.as_mut() {
+            let led_state = match state {
+                TrackingState::Tracking => gpio::LedState::Tracking,
+                TrackingState::NoCamera => gpio::LedState::NoCamera,
+                TrackingState::Error => gpio::LedState::Error,
+            };
+            if let Err(e) = l.update(led_state, t_start.elapsed().as_millis() as u64) {
+                eprintln!("fish2meshd: {e}");
+                led = None;
+            }
+        }
         if state != last_state {
             status_due = true;
             last_state = state;
@@ -399,6 +425,20 @@ fn run() -> Result<()> {
         latencies_us.last().copied().unwrap_or(0)
     );
     Ok(())
+}
+
+/// `<gpiochip path>:<line>` as an output pin through `linux-embedded-hal`.
+fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
+    let (chip, line) = spec
+        .rsplit_once(':')
+        .with_context(|| format!("--led `{spec}`: expected `<gpiochip>:<line>`"))?;
+    let line: u32 = line.parse().with_context(|| format!("--led `{spec}`: line `{line}` is not a number"))?;
+    let mut chip = linux_embedded_hal::gpio_cdev::Chip::new(chip).with_context(|| format!("--led: opening {chip}"))?;
+    let handle = chip
+        .get_line(line)
+        .and_then(|l| l.request(linux_embedded_hal::gpio_cdev::LineRequestFlags::OUTPUT, 0, "fish2meshd"))
+        .with_context(|| format!("--led: requesting line {line} as an output"))?;
+    linux_embedded_hal::CdevPin::new(handle).context("--led: line info")
 }
 
 /// The link packet of a pose: joints in the head frame, rotations as quaternions (the

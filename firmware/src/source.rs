@@ -46,8 +46,6 @@ pub enum SourceEvent {
     Frame,
     /// A frame was dropped (flagged or short); try again.
     Dropped,
-    /// No frame within the timeout, but the device is still there.
-    Timeout,
     /// The end of a recording.
     End,
     /// The camera is gone (unplugged, driver unloaded, stream broken); reopen it.

@@ -27,8 +27,12 @@ fn body_path() -> PathBuf {
 
 fn setup(size: u32) -> (BodyModel, Vec<f64>, f2m_runtime::lens::Calibration) {
     let body = BodyModel::load(&body_path()).expect("models/body/open_body.npz");
-    let weights = Npz::open(&body_path()).and_then(|mut z| z.f64("weights")).expect("weights").data;
-    let calib = parse_toml(&default_calibration_toml(size, size), "<built-in>", None).expect("built-in lens");
+    let weights = Npz::open(&body_path())
+        .and_then(|mut z| z.f64("weights"))
+        .expect("weights")
+        .data;
+    let calib = parse_toml(&default_calibration_toml(size, size), "<built-in>", None)
+        .expect("built-in lens");
     (body, weights, calib)
 }
 
@@ -36,7 +40,15 @@ fn setup(size: u32) -> (BodyModel, Vec<f64>, f2m_runtime::lens::Calibration) {
 #[divan::bench(args = [128, 256])]
 fn frame(bencher: divan::Bencher, size: u32) {
     let (body, weights, calib) = setup(size);
-    let cfg = Config { frames: 300, seed: 1, split: Split::Train, subjects: 1, first_subject: 0, fps: 30.0, format: OutFormat::Rgb24 };
+    let cfg = Config {
+        frames: 300,
+        seed: 1,
+        split: Split::Train,
+        subjects: 1,
+        first_subject: 0,
+        fps: 30.0,
+        format: OutFormat::Rgb24,
+    };
     let mut gen = Generator::new(&body, &weights, &calib, cfg).expect("generator");
     gen.start_clip(0, 1_000_000).expect("clip");
     let mut f = 0u32;
@@ -59,7 +71,14 @@ fn skin(bencher: divan::Bencher) {
     }
     let betas = [0.3f32; 10];
     bencher.bench_local(|| {
-        body.skin(&betas, &rot, Vec3::new(0.0, 0.1, 0.5), &mut verts, &mut joints).expect("skin");
+        body.skin(
+            &betas,
+            &rot,
+            Vec3::new(0.0, 0.1, 0.5),
+            &mut verts,
+            &mut joints,
+        )
+        .expect("skin");
         divan::black_box(verts[0])
     });
 }

@@ -6,7 +6,9 @@
 //! within `radius_px` of it. Everything is clipped to the image; nothing allocates.
 
 /// SMPL's kinematic tree: the parent of each of the 24 joints (`u8::MAX` for the root).
-pub const SMPL_PARENTS: [u8; 24] = [255, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+pub const SMPL_PARENTS: [u8; 24] = [
+    255, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
+];
 
 /// A packed RGB8 image borrowed for drawing (`data.len() >= width * height * 3`).
 pub struct Canvas<'a> {
@@ -34,8 +36,14 @@ impl Canvas<'_> {
             return;
         }
         let r2 = radius_px * radius_px;
-        let (x0, x1) = ((cx - radius_px - 0.5).floor() as i64, (cx + radius_px - 0.5).ceil() as i64);
-        let (y0, y1) = ((cy - radius_px - 0.5).floor() as i64, (cy + radius_px - 0.5).ceil() as i64);
+        let (x0, x1) = (
+            (cx - radius_px - 0.5).floor() as i64,
+            (cx + radius_px - 0.5).ceil() as i64,
+        );
+        let (y0, y1) = (
+            (cy - radius_px - 0.5).floor() as i64,
+            (cy + radius_px - 0.5).ceil() as i64,
+        );
         for y in y0.max(0)..=y1.min(self.height as i64 - 1) {
             for x in x0.max(0)..=x1.min(self.width as i64 - 1) {
                 let (dx, dy) = (x as f32 + 0.5 - cx, y as f32 + 0.5 - cy);
@@ -62,7 +70,11 @@ impl Canvas<'_> {
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let (px, py) = (x as f32 + 0.5 - ax, y as f32 + 0.5 - ay);
-                let t = if len2 > 0.0 { ((px * dx + py * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+                let t = if len2 > 0.0 {
+                    ((px * dx + py * dy) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 let (ex, ey) = (px - t * dx, py - t * dy);
                 if ex * ex + ey * ey <= r2 {
                     self.put(x, y, colour);
@@ -105,19 +117,41 @@ mod tests {
     #[test]
     fn dot_and_line_cover_the_expected_pixels() {
         let mut buf = vec![0u8; 10 * 10 * 3];
-        let mut c = Canvas { width: 10, height: 10, data: &mut buf };
+        let mut c = Canvas {
+            width: 10,
+            height: 10,
+            data: &mut buf,
+        };
         // A dot of radius 0.6 at a pixel centre covers exactly that pixel.
         c.dot([3.5, 4.5], 0.6, [255, 0, 0]);
-        let lit: Vec<usize> = buf.chunks(3).enumerate().filter(|(_, p)| p[0] == 255).map(|(i, _)| i).collect();
+        let lit: Vec<usize> = buf
+            .chunks(3)
+            .enumerate()
+            .filter(|(_, p)| p[0] == 255)
+            .map(|(i, _)| i)
+            .collect();
         assert_eq!(lit, vec![4 * 10 + 3]);
         // A horizontal line along row 2's centres, radius 0.4: pixels (1..=8, 2).
         let mut buf = vec![0u8; 10 * 10 * 3];
-        let mut c = Canvas { width: 10, height: 10, data: &mut buf };
+        let mut c = Canvas {
+            width: 10,
+            height: 10,
+            data: &mut buf,
+        };
         c.line([1.5, 2.5], [8.5, 2.5], 0.4, [0, 255, 0]);
-        let lit: Vec<usize> = buf.chunks(3).enumerate().filter(|(_, p)| p[1] == 255).map(|(i, _)| i).collect();
+        let lit: Vec<usize> = buf
+            .chunks(3)
+            .enumerate()
+            .filter(|(_, p)| p[1] == 255)
+            .map(|(i, _)| i)
+            .collect();
         assert_eq!(lit, (21..=28).collect::<Vec<_>>());
         // Off-image and non-finite input draw nothing and do not panic.
-        let mut c = Canvas { width: 10, height: 10, data: &mut buf };
+        let mut c = Canvas {
+            width: 10,
+            height: 10,
+            data: &mut buf,
+        };
         c.line([-50.0, -50.0], [-40.0, -45.0], 2.0, [0, 0, 255]);
         c.dot([f32::NAN, 1.0], 3.0, [0, 0, 255]);
         assert!(buf.chunks(3).all(|p| p[2] == 0));
@@ -126,7 +160,11 @@ mod tests {
     #[test]
     fn skeleton_draws_only_masked_bones() {
         let mut buf = vec![0u8; 40 * 40 * 3];
-        let mut c = Canvas { width: 40, height: 40, data: &mut buf };
+        let mut c = Canvas {
+            width: 40,
+            height: 40,
+            data: &mut buf,
+        };
         let mut j = [[0.0f32; 2]; 24];
         j[0] = [10.5, 10.5];
         j[1] = [30.5, 10.5];

@@ -45,6 +45,13 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    // Like other Unix filters: a closed pipe (`f2m replay ... | head`) ends the process
+    // quietly instead of panicking in `println!`.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.cmd {
         Cmd::Info(a) => cmd::info::run(a),

@@ -37,12 +37,41 @@ fn synth(out: &Path, extra: &[&str]) {
 
 #[test]
 fn same_seed_gives_identical_bytes_and_other_seeds_differ() {
-    let args = ["--frames", "12", "--subjects", "3", "--seed", "7", "--size", "96x96"];
-    let (a, b, c) = (tmp("det_a.f2mrec"), tmp("det_b.f2mrec"), tmp("det_c.f2mrec"));
+    let args = [
+        "--frames",
+        "12",
+        "--subjects",
+        "3",
+        "--seed",
+        "7",
+        "--size",
+        "96x96",
+    ];
+    let (a, b, c) = (
+        tmp("det_a.f2mrec"),
+        tmp("det_b.f2mrec"),
+        tmp("det_c.f2mrec"),
+    );
     synth(&a, &args);
     synth(&b, &args);
-    synth(&c, &["--frames", "12", "--subjects", "3", "--seed", "8", "--size", "96x96"]);
-    let (ba, bb, bc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+    synth(
+        &c,
+        &[
+            "--frames",
+            "12",
+            "--subjects",
+            "3",
+            "--seed",
+            "8",
+            "--size",
+            "96x96",
+        ],
+    );
+    let (ba, bb, bc) = (
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        std::fs::read(&c).unwrap(),
+    );
     assert!(ba.len() > 12 * 96 * 96 * 3);
     assert!(ba == bb, "two runs with the same arguments differ");
     assert!(ba != bc, "a different seed gave the same recording");
@@ -51,7 +80,21 @@ fn same_seed_gives_identical_bytes_and_other_seeds_differ() {
 #[test]
 fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
     let out = tmp("gt.f2mrec");
-    synth(&out, &["--frames", "60", "--subjects", "4", "--seed", "3", "--size", "128x128", "--split", "val"]);
+    synth(
+        &out,
+        &[
+            "--frames",
+            "60",
+            "--subjects",
+            "4",
+            "--seed",
+            "3",
+            "--size",
+            "128x128",
+            "--split",
+            "val",
+        ],
+    );
     let body = BodyModel::load(&root().join("models/body/open_body.npz")).unwrap();
     let decoder = body.joint_decoder();
     let mut rec = Reader::open(&out).unwrap();
@@ -67,7 +110,9 @@ fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
     let mut last_ts = None;
     for i in 0..rec.frame_count() {
         let f = rec.read_frame(i, &mut buf).unwrap();
-        let gt = f.ground_truth.expect("every synthetic frame has ground truth");
+        let gt = f
+            .ground_truth
+            .expect("every synthetic frame has ground truth");
         assert_eq!(f.meta.layout.width_px, 128);
         to_rgb8(&f.meta.layout, f.payload, &mut rgb).unwrap();
         // Not a blank frame: the body and the room are there.
@@ -77,7 +122,10 @@ fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
             assert!(f.meta.ts_capture_ns > t);
         }
         last_ts = Some(f.meta.ts_capture_ns);
-        assert!(gt.subject_id >= 1_000_000 && gt.subject_id < 2_000_000, "val subjects are 1_000_000 + index");
+        assert!(
+            gt.subject_id >= 1_000_000 && gt.subject_id < 2_000_000,
+            "val subjects are 1_000_000 + index"
+        );
         if !subjects.contains(&gt.subject_id) {
             subjects.push(gt.subject_id);
         }
@@ -90,13 +138,20 @@ fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
         }
         let mut joints = [Vec3::ZERO; 24];
         let mut frames = [Affine3A::IDENTITY; 24];
-        decoder.decode_joints_and_frames(&gt.betas, &rot, &mut joints, &mut frames).unwrap();
+        decoder
+            .decode_joints_and_frames(&gt.betas, &rot, &mut joints, &mut frames)
+            .unwrap();
         let transl = Vec3::from_array(gt.transl_m);
         for (j, stored) in joints.iter().zip(gt.joints_in_cam_m.iter()) {
             worst_3d_m = worst_3d_m.max((*j + transl - Vec3::from_array(*stored)).length());
         }
         // 2D: the recording's own lens applied to the stored 3D joints.
-        for (k, (p3, p2)) in gt.joints_in_cam_m.iter().zip(gt.joints_2d_px.iter()).enumerate() {
+        for (k, (p3, p2)) in gt
+            .joints_in_cam_m
+            .iter()
+            .zip(gt.joints_2d_px.iter())
+            .enumerate()
+        {
             match calib.lens.project(Vec3::from_array(*p3)) {
                 Some(px) => {
                     worst_2d_px = worst_2d_px.max((px - glam::Vec2::from_array(*p2)).length());
@@ -104,7 +159,10 @@ fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
                     assert_eq!(gt.in_image & (1 << k) != 0, inside, "frame {i} joint {k}");
                 }
                 None => {
-                    assert!(p2[0].is_nan() && gt.in_image & (1 << k) == 0, "frame {i} joint {k}");
+                    assert!(
+                        p2[0].is_nan() && gt.in_image & (1 << k) == 0,
+                        "frame {i} joint {k}"
+                    );
                 }
             }
         }
@@ -113,21 +171,41 @@ fn ground_truth_is_consistent_with_decoder_lens_and_mount() {
         let head_in_cam = Affine3A::from_translation(transl) * frames[HEAD_JOINT];
         let c = gt.cam_from_head;
         let stored = Affine3A::from_mat3_translation(
-            Mat3::from_cols_array_2d(&[[c[0][0], c[1][0], c[2][0]], [c[0][1], c[1][1], c[2][1]], [c[0][2], c[1][2], c[2][2]]]),
+            Mat3::from_cols_array_2d(&[
+                [c[0][0], c[1][0], c[2][0]],
+                [c[0][1], c[1][1], c[2][1]],
+                [c[0][2], c[1][2], c[2][2]],
+            ]),
             Vec3::new(c[0][3], c[1][3], c[2][3]),
         );
         for p in [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z] {
-            worst_head = worst_head.max((head_in_cam.transform_point3(p) - stored.transform_point3(p)).length());
+            worst_head = worst_head
+                .max((head_in_cam.transform_point3(p) - stored.transform_point3(p)).length());
         }
         // The camera looks down at the body: the pelvis is in front of the lens.
-        assert!(gt.joints_in_cam_m[0][2] > 0.0, "frame {i}: pelvis behind the camera");
+        assert!(
+            gt.joints_in_cam_m[0][2] > 0.0,
+            "frame {i}: pelvis behind the camera"
+        );
     }
-    assert!(worst_3d_m < 1e-4, "decoder vs stored joints: {worst_3d_m} m");
-    assert!(worst_2d_px < 1e-3, "lens vs stored 2D joints: {worst_2d_px} px");
-    assert!(worst_head < 1e-4, "mount vs decoded head frame: {worst_head} m");
+    assert!(
+        worst_3d_m < 1e-4,
+        "decoder vs stored joints: {worst_3d_m} m"
+    );
+    assert!(
+        worst_2d_px < 1e-3,
+        "lens vs stored 2D joints: {worst_2d_px} px"
+    );
+    assert!(
+        worst_head < 1e-4,
+        "mount vs decoded head frame: {worst_head} m"
+    );
     assert_eq!(subjects.len(), 4);
     // Most joints are in view of a downward fisheye.
-    assert!(in_image_joints > 60 * 24 / 2, "only {in_image_joints} joints in the image");
+    assert!(
+        in_image_joints > 60 * 24 / 2,
+        "only {in_image_joints} joints in the image"
+    );
 }
 
 #[test]

@@ -10,14 +10,17 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use f2m_runtime::lens::{file::parse_toml, Calibration, Lens};
-use f2m_runtime::recording::{FrameLayout, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions};
+use f2m_runtime::recording::{
+    FrameLayout, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions,
+};
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
 
 use crate::draw;
 use crate::synth::appearance::Split;
+use crate::synth::camera::default_calibration_toml;
 use crate::synth::camera::OutFormat;
 use crate::synth::generator::{Config, Generator};
-use crate::synth::camera::default_calibration_toml;
+use crate::synth::pose::Activity;
 
 /// Version of the generator's output for a given set of arguments; bumped whenever the
 /// same arguments would produce different bytes.
@@ -68,9 +71,17 @@ pub struct Args {
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH (e.g. 256x256), found {s:?}"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("width in {s:?}: expected a positive integer"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("height in {s:?}: expected a positive integer"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WxH (e.g. 256x256), found {s:?}"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("width in {s:?}: expected a positive integer"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("height in {s:?}: expected a positive integer"))?;
     if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
         return Err(format!("size {s:?}: expected 16 to 4096 pixels per side"));
     }
@@ -79,7 +90,10 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 
 /// The workspace folder this binary was built from (for default paths).
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
 }
 
 /// `rel` in the current directory if it exists there, else in the workspace.
@@ -95,7 +109,8 @@ fn default_path(rel: &str) -> PathBuf {
 /// The calibration and the text recorded in the header.
 fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
     if let Some(path) = &a.lens {
-        let calib = Calibration::load(path).with_context(|| format!("loading the lens calibration {}", path.display()))?;
+        let calib = Calibration::load(path)
+            .with_context(|| format!("loading the lens calibration {}", path.display()))?;
         if let Some((w, h)) = a.size {
             if (w, h) != (calib.width_px, calib.height_px) {
                 bail!(
@@ -106,24 +121,31 @@ fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
                 );
             }
         }
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         return Ok((calib, text));
     }
     let default = default_path("calib/default.toml");
     if default.exists() {
-        let text = std::fs::read_to_string(&default).with_context(|| format!("reading {}", default.display()))?;
+        let text = std::fs::read_to_string(&default)
+            .with_context(|| format!("reading {}", default.display()))?;
         let calib = parse_toml(&text, &default.display().to_string(), default.parent())
             .with_context(|| format!("loading the default lens {}", default.display()))?;
         match a.size {
             None => return Ok((calib, text)),
-            Some((w, h)) if (w, h) == (calib.width_px, calib.height_px) => return Ok((calib, text)),
+            Some((w, h)) if (w, h) == (calib.width_px, calib.height_px) => {
+                return Ok((calib, text))
+            }
             Some((w, h)) => {
                 let Lens::Equidistant(l) = &calib.lens else {
                     bail!("--size: the default lens {} is not equidistant, so it cannot be rescaled; pass --lens", default.display())
                 };
                 // Same angles per pixel scale in both axes (the smaller ratio), centre kept
                 // at the same relative position.
-                let (sx, sy) = (f64::from(w) / f64::from(calib.width_px), f64::from(h) / f64::from(calib.height_px));
+                let (sx, sy) = (
+                    f64::from(w) / f64::from(calib.width_px),
+                    f64::from(h) / f64::from(calib.height_px),
+                );
                 let rows = calib.cam_from_head.rotation.transpose().to_cols_array_2d();
                 let t = calib.cam_from_head.translation_m;
                 let text = format!(
@@ -135,7 +157,8 @@ fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
                     2.0 * calib.lens.max_theta_rad().to_degrees(),
                     rows[0], rows[1], rows[2], t.x, t.y, t.z
                 );
-                let scaled = parse_toml(&text, "<rescaled default lens>", None).context("rescaling the default lens")?;
+                let scaled = parse_toml(&text, "<rescaled default lens>", None)
+                    .context("rescaling the default lens")?;
                 return Ok((scaled, text));
             }
         }
@@ -154,8 +177,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         bail!("--fps: expected a frame rate in (0, 1000], found {}", a.fps);
     }
     let subjects = a.subjects.unwrap_or_else(|| a.frames.div_ceil(90)).max(1);
-    let body_path = a.body.clone().unwrap_or_else(|| default_path("models/body/open_body.npz"));
-    let body = BodyModel::load(&body_path).with_context(|| format!("loading the body model {}", body_path.display()))?;
+    let body_path = a
+        .body
+        .clone()
+        .unwrap_or_else(|| default_path("models/body/open_body.npz"));
+    let body = BodyModel::load(&body_path)
+        .with_context(|| format!("loading the body model {}", body_path.display()))?;
     let weights = Npz::open(&body_path)
         .and_then(|mut z| z.f64("weights"))
         .with_context(|| format!("reading `weights` from {}", body_path.display()))?;
@@ -169,21 +196,41 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         fps: a.fps,
         format: a.format,
     };
-    let mut gen = Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
+    let mut gen =
+        Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
     let (w, h) = (gen.width(), gen.height());
 
     let header = Header::new(calib_text)
-        .with_meta("producer", format!("f2m synth {} (synth v{SYNTH_VERSION})", env!("CARGO_PKG_VERSION")))
+        .with_meta(
+            "producer",
+            format!(
+                "f2m synth {} (synth v{SYNTH_VERSION})",
+                env!("CARGO_PKG_VERSION")
+            ),
+        )
         .with_meta("synth_version", SYNTH_VERSION.to_string())
         .with_meta("synth_seed", a.seed.to_string())
         .with_meta("split", a.split.name())
         .with_meta("subjects", subjects.to_string())
         .with_meta("first_subject", a.first_subject.to_string())
         .with_meta("fps", format!("{}", a.fps))
-        .with_meta("body_model", body_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default())
+        .with_meta(
+            "body_model",
+            body_path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        )
         .with_meta("body_vertices", body.num_vertices().to_string());
-    let mut writer = Writer::create(&a.out, &header, WriterOptions { sync: SyncPolicy::OnClose, write_index: true })
-        .with_context(|| format!("creating {}", a.out.display()))?;
+    let mut writer = Writer::create(
+        &a.out,
+        &header,
+        WriterOptions {
+            sync: SyncPolicy::OnClose,
+            write_index: true,
+        },
+    )
+    .with_context(|| format!("creating {}", a.out.display()))?;
     let pixel_format = match a.format {
         OutFormat::Rgb24 => PixelFormat::Rgb24,
         OutFormat::Yuyv => PixelFormat::Yuyv,
@@ -197,10 +244,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
 
     // Contact sheet: 16 frames spread evenly over the run.
-    let sheet_pick: Vec<u32> = (0..16u32).map(|i| ((2 * i + 1) as u64 * u64::from(a.frames) / 32) as u32).collect();
-    let mut sheet = a.contact_sheet.as_ref().map(|_| vec![0u8; 4 * w * 4 * h * 3]);
+    let sheet_pick: Vec<u32> = (0..16u32)
+        .map(|i| ((2 * i + 1) as u64 * u64::from(a.frames) / 32) as u32)
+        .collect();
+    let mut sheet = a
+        .contact_sheet
+        .as_ref()
+        .map(|_| vec![0u8; 4 * w * 4 * h * 3]);
     let mut sheet_tile = vec![0u8; w * h * 3];
 
+    let mut activity_frames = [0u32; Activity::ALL.len()];
     let start = Instant::now();
     let mut global = 0u32;
     for k in 0..subjects {
@@ -210,7 +263,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         gen.start_clip(k, n)?;
         for f in 0..n {
-            gen.render(f)?;
+            let info = gen.render(f)?;
+            if let Some(i) = Activity::ALL.iter().position(|x| *x == info.activity) {
+                activity_frames[i] += 1;
+            }
             let ts_capture_ns = (f64::from(global) * 1e9 / f64::from(a.fps)).round() as u64;
             writer
                 .write_frame(&NewFrame {
@@ -225,15 +281,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 if let Some(slot) = sheet_pick.iter().position(|&p| p == global) {
                     sheet_tile.copy_from_slice(gen.rgb8());
                     let gt = gen.ground_truth();
-                    let mut c = draw::Canvas { width: w, height: h, data: &mut sheet_tile };
+                    let mut c = draw::Canvas {
+                        width: w,
+                        height: h,
+                        data: &mut sheet_tile,
+                    };
                     let r = (w.min(h) as f32 / 160.0).max(0.6);
-                    let left: u32 = [1u32, 4, 7, 10, 13, 16, 18, 20, 22].iter().map(|j| 1 << j).sum();
-                    c.skeleton(&gt.joints_2d_px, gt.in_image, &draw::SMPL_PARENTS, [255, 230, 40], [255, 60, 40], r);
-                    c.skeleton(&gt.joints_2d_px, gt.in_image & left, &draw::SMPL_PARENTS, [40, 220, 255], [40, 120, 255], r);
+                    let left: u32 = [1u32, 4, 7, 10, 13, 16, 18, 20, 22]
+                        .iter()
+                        .map(|j| 1 << j)
+                        .sum();
+                    c.skeleton(
+                        &gt.joints_2d_px,
+                        gt.in_image,
+                        &draw::SMPL_PARENTS,
+                        [255, 230, 40],
+                        [255, 60, 40],
+                        r,
+                    );
+                    c.skeleton(
+                        &gt.joints_2d_px,
+                        gt.in_image & left,
+                        &draw::SMPL_PARENTS,
+                        [40, 220, 255],
+                        [40, 120, 255],
+                        r,
+                    );
                     let (tx, ty) = (slot % 4, slot / 4);
                     for y in 0..h {
                         let dst = ((ty * h + y) * 4 * w + tx * w) * 3;
-                        sheet[dst..dst + w * 3].copy_from_slice(&sheet_tile[y * w * 3..(y + 1) * w * 3]);
+                        sheet[dst..dst + w * 3]
+                            .copy_from_slice(&sheet_tile[y * w * 3..(y + 1) * w * 3]);
                     }
                 }
             }
@@ -241,7 +319,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
     }
     let render_s = start.elapsed().as_secs_f64();
-    let report = writer.finish().with_context(|| format!("finishing {}", a.out.display()))?;
+    let report = writer
+        .finish()
+        .with_context(|| format!("finishing {}", a.out.display()))?;
     if let (Some(path), Some(sheet)) = (&a.contact_sheet, sheet) {
         image::RgbImage::from_raw((4 * w) as u32, (4 * h) as u32, sheet)
             .context("contact sheet buffer")?
@@ -262,6 +342,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.out.display(),
             report.file_len
         );
+        let mix: Vec<String> = Activity::ALL
+            .iter()
+            .zip(activity_frames.iter())
+            .filter(|(_, n)| **n > 0)
+            .map(|(act, n)| format!("{} {}", act.name(), n))
+            .collect();
+        eprintln!("f2m synth: frames per activity: {}", mix.join(", "));
     }
     Ok(())
 }

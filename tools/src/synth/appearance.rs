@@ -52,11 +52,18 @@ impl Split {
 pub enum Pattern {
     Solid,
     /// Horizontal stripes (along the body's height), period in metres.
-    Stripes { period_m: f32, duty: f32 },
+    Stripes {
+        period_m: f32,
+        duty: f32,
+    },
     /// A 3D checker, cell size in metres.
-    Checks { cell_m: f32 },
+    Checks {
+        cell_m: f32,
+    },
     /// Value noise, feature size in metres.
-    Noise { scale_m: f32 },
+    Noise {
+        scale_m: f32,
+    },
 }
 
 /// A material: two colours and how they are mixed.
@@ -129,7 +136,11 @@ fn jitter(rng: &mut Pcg32, c: [f32; 3], amount: f32) -> [f32; 3] {
 /// darks and pastels all occur.
 pub fn cloth_colour(rng: &mut Pcg32) -> [f32; 3] {
     let h = rng.f32() * 6.0;
-    let s = if rng.chance(0.25) { rng.range(0.0, 0.12) } else { rng.range(0.2, 0.9) };
+    let s = if rng.chance(0.25) {
+        rng.range(0.0, 0.12)
+    } else {
+        rng.range(0.2, 0.9)
+    };
     let v = rng.range(0.12, 0.95);
     hsv(h, s, v)
 }
@@ -153,9 +164,16 @@ pub fn hsv(h: f32, s: f32, v: f32) -> [f32; 3] {
 fn draw_pattern(rng: &mut Pcg32) -> Pattern {
     match rng.weighted(&[0.4, 0.25, 0.15, 0.2]) {
         0 => Pattern::Solid,
-        1 => Pattern::Stripes { period_m: rng.range(0.04, 0.14), duty: rng.range(0.3, 0.7) },
-        2 => Pattern::Checks { cell_m: rng.range(0.03, 0.09) },
-        _ => Pattern::Noise { scale_m: rng.range(0.02, 0.08) },
+        1 => Pattern::Stripes {
+            period_m: rng.range(0.04, 0.14),
+            duty: rng.range(0.3, 0.7),
+        },
+        2 => Pattern::Checks {
+            cell_m: rng.range(0.03, 0.09),
+        },
+        _ => Pattern::Noise {
+            scale_m: rng.range(0.02, 0.08),
+        },
     }
 }
 
@@ -168,7 +186,11 @@ fn draw_material(rng: &mut Pcg32) -> Material {
         let k = rng.range(0.4, 0.8);
         [base[0] * k, base[1] * k, base[2] * k]
     };
-    Material { base, second, pattern: draw_pattern(rng) }
+    Material {
+        base,
+        second,
+        pattern: draw_pattern(rng),
+    }
 }
 
 impl Subject {
@@ -190,22 +212,46 @@ impl Subject {
         let mut arng = Pcg32::new(derive(identity_seed, 3, 0));
         let tone = SKIN_TONES[arng.below(SKIN_TONES.len() as u32) as usize];
         let skin_c = jitter(&mut arng, tone, 0.08);
-        let skin = Material { base: skin_c, second: [skin_c[0] * 0.92, skin_c[1] * 0.9, skin_c[2] * 0.9], pattern: Pattern::Noise { scale_m: 0.05 } };
+        let skin = Material {
+            base: skin_c,
+            second: [skin_c[0] * 0.92, skin_c[1] * 0.9, skin_c[2] * 0.9],
+            pattern: Pattern::Noise { scale_m: 0.05 },
+        };
         let hair_base = HAIR[arng.below(HAIR.len() as u32) as usize];
         let hair_c = jitter(&mut arng, hair_base, 0.15);
-        let hair = Material { base: hair_c, second: [hair_c[0] * 0.7, hair_c[1] * 0.7, hair_c[2] * 0.7], pattern: Pattern::Noise { scale_m: 0.01 } };
+        let hair = Material {
+            base: hair_c,
+            second: [hair_c[0] * 0.7, hair_c[1] * 0.7, hair_c[2] * 0.7],
+            pattern: Pattern::Noise { scale_m: 0.01 },
+        };
         let shirt = draw_material(&mut arng);
         let mut trousers = draw_material(&mut arng);
         if arng.chance(0.4) {
             // Jeans, greys and blacks are common.
-            trousers.base = [[60.0, 80.0, 120.0], [40.0, 40.0, 45.0], [110.0, 110.0, 105.0], [150.0, 130.0, 100.0]]
-                [arng.below(4) as usize];
+            trousers.base = [
+                [60.0, 80.0, 120.0],
+                [40.0, 40.0, 45.0],
+                [110.0, 110.0, 105.0],
+                [150.0, 130.0, 100.0],
+            ][arng.below(4) as usize];
             trousers.base = jitter(&mut arng, trousers.base, 0.15);
-            trousers.second = [trousers.base[0] * 0.8, trousers.base[1] * 0.8, trousers.base[2] * 0.8];
+            trousers.second = [
+                trousers.base[0] * 0.8,
+                trousers.base[1] * 0.8,
+                trousers.base[2] * 0.8,
+            ];
             trousers.pattern = Pattern::Noise { scale_m: 0.02 };
         }
-        let shoe_c = if arng.chance(0.5) { jitter(&mut arng, [35.0, 32.0, 30.0], 0.3) } else { cloth_colour(&mut arng) };
-        let shoes = Material { base: shoe_c, second: [230.0, 230.0, 225.0], pattern: Pattern::Solid };
+        let shoe_c = if arng.chance(0.5) {
+            jitter(&mut arng, [35.0, 32.0, 30.0], 0.3)
+        } else {
+            cloth_colour(&mut arng)
+        };
+        let shoes = Material {
+            base: shoe_c,
+            second: [230.0, 230.0, 225.0],
+            pattern: Pattern::Solid,
+        };
         let long_sleeves = arng.chance(0.5);
         let long_trousers = arng.chance(0.75);
         let waist_frac = arng.range(0.2, 1.1);
@@ -230,7 +276,8 @@ impl Subject {
     /// The region of a vertex with dominant joint `joint` at shaped rest position `p`,
     /// given the shaped rest joints.
     pub fn region(&self, joint: usize, p: Vec3, joints_rest: &[Vec3; 24]) -> Region {
-        let waist_y = joints_rest[j::PELVIS].y + self.waist_frac * (joints_rest[j::SPINE1].y - joints_rest[j::PELVIS].y);
+        let waist_y = joints_rest[j::PELVIS].y
+            + self.waist_frac * (joints_rest[j::SPINE1].y - joints_rest[j::PELVIS].y);
         match joint {
             j::HEAD => {
                 let h = joints_rest[j::HEAD];
@@ -357,7 +404,8 @@ pub fn albedo(m: &Material, p: Vec3, salt: u32) -> [f32; 3] {
             ((floor_i(c.x).1 + floor_i(c.y).1 + floor_i(c.z).1) & 1) as f32
         }
         Pattern::Noise { scale_m } => {
-            let n = 0.65 * value_noise3(p / scale_m, salt) + 0.35 * value_noise3(p / (0.37 * scale_m), salt ^ 1);
+            let n = 0.65 * value_noise3(p / scale_m, salt)
+                + 0.35 * value_noise3(p / (0.37 * scale_m), salt ^ 1);
             smooth01((n - 0.3) / 0.4)
         }
     };

@@ -21,8 +21,20 @@ use super::scene::{Rays, Unprojector};
 /// The lens, as used per vertex and per pixel by the renderer.
 #[derive(Clone, Debug)]
 pub enum FastLens {
-    Equidistant { f_px: f32, cx_px: f32, cy_px: f32, max_theta_rad: f32 },
-    KannalaBrandt { fx_px: f32, fy_px: f32, cx_px: f32, cy_px: f32, k: [f32; 4], max_theta_rad: f32 },
+    Equidistant {
+        f_px: f32,
+        cx_px: f32,
+        cy_px: f32,
+        max_theta_rad: f32,
+    },
+    KannalaBrandt {
+        fx_px: f32,
+        fy_px: f32,
+        cx_px: f32,
+        cy_px: f32,
+        k: [f32; 4],
+        max_theta_rad: f32,
+    },
     Generic(Lens),
 }
 
@@ -53,7 +65,12 @@ impl Projector for FastLens {
     #[inline]
     fn project(&self, p: Vec3) -> Option<Vec2> {
         match self {
-            FastLens::Equidistant { f_px, cx_px, cy_px, max_theta_rad } => {
+            FastLens::Equidistant {
+                f_px,
+                cx_px,
+                cy_px,
+                max_theta_rad,
+            } => {
                 let r = (p.x * p.x + p.y * p.y).sqrt();
                 if r == 0.0 {
                     return (p.z > 0.0).then_some(Vec2::new(*cx_px, *cy_px));
@@ -65,7 +82,14 @@ impl Projector for FastLens {
                 let k = f_px * theta / r;
                 Some(Vec2::new(cx_px + k * p.x, cy_px + k * p.y))
             }
-            FastLens::KannalaBrandt { fx_px, fy_px, cx_px, cy_px, k, max_theta_rad } => {
+            FastLens::KannalaBrandt {
+                fx_px,
+                fy_px,
+                cx_px,
+                cy_px,
+                k,
+                max_theta_rad,
+            } => {
                 let r = (p.x * p.x + p.y * p.y).sqrt();
                 if r == 0.0 {
                     return (p.z > 0.0).then_some(Vec2::new(*cx_px, *cy_px));
@@ -141,11 +165,32 @@ impl Sensor {
 
     /// Expose the canvas colours into packed RGB8 `out` (`width * height * 3`), pixels
     /// without a ray black. `theta2` is each pixel's `(theta / max_theta)^2`.
-    pub fn expose(&self, rgb: &[[f32; 3]], rays: &Rays, theta2: &[f32], rng: &mut Pcg32, out: &mut [u8]) {
-        // Uniform noise from one byte per channel: standard deviation 256 / sqrt(12) = 73.9.
+    pub fn expose(
+        &self,
+        rgb: &[[f32; 3]],
+        rays: &Rays,
+        theta2: &[f32],
+        rng: &mut Pcg32,
+        out: &mut [u8],
+    ) {
+        // Uniform noise from one byte per channel (standard deviation 256 / sqrt(12) =
+        // 73.9 before scaling), looked up already scaled.
         let k_noise = self.noise_sigma / 73.9;
-        let g = [self.gain * self.white_balance[0], self.gain * self.white_balance[1], self.gain * self.white_balance[2]];
-        for (((px, o), &valid), &t2) in rgb.iter().zip(out.chunks_exact_mut(3)).zip(rays.valid.iter()).zip(theta2.iter()) {
+        let mut lut = [0.0f32; 256];
+        for (b, l) in lut.iter_mut().enumerate() {
+            *l = (b as f32 - 127.5) * k_noise + 0.5; // + 0.5: round to nearest below
+        }
+        let g = [
+            self.gain * self.white_balance[0],
+            self.gain * self.white_balance[1],
+            self.gain * self.white_balance[2],
+        ];
+        for (((px, o), &valid), &t2) in rgb
+            .iter()
+            .zip(out.chunks_exact_mut(3))
+            .zip(rays.valid.iter())
+            .zip(theta2.iter())
+        {
             if !valid {
                 o.fill(0);
                 continue;
@@ -153,9 +198,9 @@ impl Sensor {
             let bits = rng.next_u32();
             let v = 1.0 - self.vignette * t2;
             for (c, oc) in o.iter_mut().enumerate() {
-                let n = ((bits >> (8 * c)) & 0xff) as f32 - 127.5;
-                let x = px[c] * g[c] * v + n * k_noise;
-                *oc = x.clamp(0.0, 255.0) as u8;
+                let n = lut[((bits >> (8 * c)) & 0xff) as usize];
+                // Truncation after the clamp to [0, 255.99]: the saturating cast is exact.
+                *oc = (px[c] * g[c] * v + n).clamp(0.0, 255.99) as u8;
             }
         }
     }
@@ -180,7 +225,8 @@ pub fn convert(rgb: &[u8], width: usize, format: OutFormat, out: &mut [u8]) {
             for (o, p) in out.chunks_exact_mut(4).zip(rgb.chunks_exact(6)) {
                 let (r0, g0, b0) = (f32::from(p[0]), f32::from(p[1]), f32::from(p[2]));
                 let (r1, g1, b1) = (f32::from(p[3]), f32::from(p[4]), f32::from(p[5]));
-                let y = |r: f32, g: f32, b: f32| 16.0 + (65.481 * r + 128.553 * g + 24.966 * b) / 255.0;
+                let y =
+                    |r: f32, g: f32, b: f32| 16.0 + (65.481 * r + 128.553 * g + 24.966 * b) / 255.0;
                 let (r, g, b) = ((r0 + r1) * 0.5, (g0 + g1) * 0.5, (b0 + b1) * 0.5);
                 let u = 128.0 + (-37.797 * r - 74.203 * g + 112.0 * b) / 255.0;
                 let v = 128.0 + (112.0 * r - 93.786 * g - 18.214 * b) / 255.0;
@@ -200,7 +246,8 @@ fn nominal_mount_toml() -> String {
         forward_m: 0.5 * (MOUNT_RANGES.forward_m.0 + MOUNT_RANGES.forward_m.1),
         up_m: 0.5 * (MOUNT_RANGES.up_m.0 + MOUNT_RANGES.up_m.1),
         lateral_m: 0.0,
-        pitch_down_rad: (0.5 * (MOUNT_RANGES.pitch_down_deg.0 + MOUNT_RANGES.pitch_down_deg.1)).to_radians(),
+        pitch_down_rad: (0.5 * (MOUNT_RANGES.pitch_down_deg.0 + MOUNT_RANGES.pitch_down_deg.1))
+            .to_radians(),
         yaw_rad: 0.0,
         roll_rad: 0.0,
     };
@@ -244,20 +291,37 @@ mod tests {
     fn fast_lens_agrees_with_the_lens_module() {
         let lenses = [
             Lens::Equidistant(Equidistant::new(76.0, 128.0, 128.0, 190.0).unwrap()),
-            Lens::KannalaBrandt(KannalaBrandt::new(300.0, 302.0, 640.2, 512.7, [0.02, -0.01, 0.003, -0.0004], 190.0).unwrap()),
+            Lens::KannalaBrandt(
+                KannalaBrandt::new(
+                    300.0,
+                    302.0,
+                    640.2,
+                    512.7,
+                    [0.02, -0.01, 0.003, -0.0004],
+                    190.0,
+                )
+                .unwrap(),
+            ),
         ];
         for lens in &lenses {
             let fast = FastLens::new(lens);
             for i in 0..200 {
                 let a = i as f32 * 0.37;
-                let p = Vec3::new(a.cos() * (i as f32 * 0.01), a.sin() * 0.8, (i as f32 * 0.13).cos());
+                let p = Vec3::new(
+                    a.cos() * (i as f32 * 0.01),
+                    a.sin() * 0.8,
+                    (i as f32 * 0.13).cos(),
+                );
                 match (lens.project(p), fast.project(p)) {
                     (Some(e), Some(f)) => assert!((e - f).length() < 5e-3, "{p:?}: {e:?} vs {f:?}"),
                     (None, None) => {}
                     (e, f) => {
                         // Only right at the edge of the range may the two disagree.
                         let theta = (p.x.hypot(p.y)).atan2(p.z) as f64;
-                        assert!((theta - lens.max_theta_rad()).abs() < 1e-5, "{p:?}: {e:?} vs {f:?}");
+                        assert!(
+                            (theta - lens.max_theta_rad()).abs() < 1e-5,
+                            "{p:?}: {e:?} vs {f:?}"
+                        );
                     }
                 }
             }
@@ -269,11 +333,21 @@ mod tests {
         let rgb: Vec<u8> = (0..8 * 2 * 3).map(|i| ((i * 37) % 256) as u8).collect();
         let mut yuyv = vec![0u8; 8 * 2 * 2];
         convert(&rgb, 8, OutFormat::Yuyv, &mut yuyv);
-        let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: 8, height_px: 2, stride_bytes: 16 };
+        let layout = FrameLayout {
+            pixel_format: PixelFormat::Yuyv,
+            width_px: 8,
+            height_px: 2,
+            stride_bytes: 16,
+        };
         let mut back = vec![0u8; rgb.len()];
         to_rgb8(&layout, &yuyv, &mut back).unwrap();
         // Grey pixels survive 4:2:2 exactly up to rounding.
-        let grey_rgb: Vec<u8> = (0..16).flat_map(|i| { let g = (i * 15) as u8; [g, g, g] }).collect();
+        let grey_rgb: Vec<u8> = (0..16)
+            .flat_map(|i| {
+                let g = (i * 15) as u8;
+                [g, g, g]
+            })
+            .collect();
         convert(&grey_rgb, 8, OutFormat::Yuyv, &mut yuyv);
         to_rgb8(&layout, &yuyv, &mut back).unwrap();
         for (a, b) in grey_rgb.iter().zip(back.iter()) {

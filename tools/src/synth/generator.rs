@@ -34,12 +34,20 @@ use super::scene::{Blob, FrameView, Rays, Scene};
 /// Why the generator failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
-    #[error("body model: {0} vertices but the skinning weights list {1} (expected the same count)")]
+    #[error(
+        "body model: {0} vertices but the skinning weights list {1} (expected the same count)"
+    )]
     Weights(usize, usize),
     #[error("skinning subject {subject}: {source}")]
-    Skin { subject: u32, source: f2m_runtime::smpl::SkinError },
+    Skin {
+        subject: u32,
+        source: f2m_runtime::smpl::SkinError,
+    },
     #[error("decoding joints of subject {subject}: {source}")]
-    Decode { subject: u32, source: f2m_runtime::smpl::DecodeError },
+    Decode {
+        subject: u32,
+        source: f2m_runtime::smpl::DecodeError,
+    },
     #[error("image size {width}x{height}: expected both at least 16 and an even width for YUYV")]
     Size { width: usize, height: usize },
 }
@@ -57,6 +65,7 @@ pub struct Config {
 }
 
 /// Per-frame facts besides the image and ground truth.
+#[allow(dead_code)] // read by tests and benches
 #[derive(Clone, Copy, Debug)]
 pub struct FrameInfo {
     pub subject: u32,
@@ -107,7 +116,12 @@ pub struct Generator<'a> {
 impl<'a> Generator<'a> {
     /// `weights` are the body model's skinning weights, `(V, 24)` row-major (they pick
     /// each vertex's body part for clothing).
-    pub fn new(body: &'a BodyModel, weights: &[f64], calib: &'a Calibration, cfg: Config) -> Result<Self, SynthError> {
+    pub fn new(
+        body: &'a BodyModel,
+        weights: &[f64],
+        calib: &'a Calibration,
+        cfg: Config,
+    ) -> Result<Self, SynthError> {
         let (width, height) = (calib.width_px as usize, calib.height_px as usize);
         if width < 16 || height < 16 || (cfg.format == OutFormat::Yuyv && width % 2 != 0) {
             return Err(SynthError::Size { width, height });
@@ -139,8 +153,11 @@ impl<'a> Generator<'a> {
                 f64::from(a.dot(b.cross(c)))
             })
             .sum();
-        let faces: Vec<[u32; 3]> =
-            body.faces().iter().map(|f| if vol >= 0.0 { *f } else { [f[0], f[2], f[1]] }).collect();
+        let faces: Vec<[u32; 3]> = body
+            .faces()
+            .iter()
+            .map(|f| if vol >= 0.0 { *f } else { [f[0], f[2], f[1]] })
+            .collect();
 
         let rays = Rays::new(&ExactLens(&calib.lens), width, height);
         let max_theta = calib.lens.max_theta_rad() as f32;
@@ -163,7 +180,10 @@ impl<'a> Generator<'a> {
             theta2,
             canvas: Canvas::new(width, height),
             scratch: MeshScratch::new(nv),
-            params: RasterParams { near_m: 0.03, max_extent_px: (width.max(height) / 3) as f32 },
+            params: RasterParams {
+                near_m: 0.03,
+                max_extent_px: (width.max(height) / 3) as f32,
+            },
             faces,
             dominant,
             verts: vec![Vec3::ZERO; nv],
@@ -184,13 +204,17 @@ impl<'a> Generator<'a> {
     pub fn height(&self) -> usize {
         self.height
     }
+    #[allow(dead_code)] // API for tests and benches
     pub fn config(&self) -> &Config {
         &self.cfg
     }
 
     /// First frame and frame count of run-local subject `k`.
     pub fn clip_range(&self, k: u32) -> (u32, u32) {
-        let (n, kk) = (u64::from(self.cfg.frames), u64::from(self.cfg.subjects.max(1)));
+        let (n, kk) = (
+            u64::from(self.cfg.frames),
+            u64::from(self.cfg.subjects.max(1)),
+        );
         let start = (u64::from(k) * n / kk) as u32;
         let end = ((u64::from(k) + 1) * n / kk) as u32;
         (start, end - start)
@@ -200,7 +224,11 @@ impl<'a> Generator<'a> {
     pub fn start_clip(&mut self, k: u32, frames: u32) -> Result<(), SynthError> {
         let index = self.cfg.first_subject + k;
         let subject = Subject::new(self.cfg.split, index);
-        let seed = derive(self.cfg.seed, 0x5EED_0000 + self.cfg.split.code(), u64::from(index));
+        let seed = derive(
+            self.cfg.seed,
+            0x5EED_0000 + self.cfg.split.code(),
+            u64::from(index),
+        );
         let clip = Clip::new(Pcg32::new(derive(seed, 1, 0)));
 
         // Pre-roll the motion for the walked path, so the room fits around it.
@@ -219,20 +247,41 @@ impl<'a> Generator<'a> {
         let sensor = Sensor::draw(&mut lrng);
         let elevation = lrng.range(25.0f32, 85.0).to_radians();
         let azimuth = lrng.range(0.0, core::f32::consts::TAU);
-        let to_light_in_world =
-            Vec3::new(elevation.cos() * azimuth.cos(), elevation.sin(), elevation.cos() * azimuth.sin());
+        let to_light_in_world = Vec3::new(
+            elevation.cos() * azimuth.cos(),
+            elevation.sin(),
+            elevation.cos() * azimuth.sin(),
+        );
         let diffuse = lrng.range(0.45, 0.85);
         let ambient = lrng.range(0.3, 0.55);
-        let held_hand = if lrng.chance(0.5) { j::L_HAND } else { j::R_HAND };
+        let held_hand = if lrng.chance(0.5) {
+            j::L_HAND
+        } else {
+            j::R_HAND
+        };
 
         // The subject's rest mesh, for clothing.
         let rot = [Mat3::IDENTITY; NUM_JOINTS];
         let mut rest_joints_m = [Vec3::ZERO; NUM_JOINTS];
         self.body
-            .skin(&subject.betas, &rot, Vec3::ZERO, &mut self.verts, &mut rest_joints_m)
-            .map_err(|source| SynthError::Skin { subject: subject.id, source })?;
+            .skin(
+                &subject.betas,
+                &rot,
+                Vec3::ZERO,
+                &mut self.verts,
+                &mut rest_joints_m,
+            )
+            .map_err(|source| SynthError::Skin {
+                subject: subject.id,
+                source,
+            })?;
         let salt = (subject.identity_seed >> 32) as u32;
-        for ((a, &p), &d) in self.albedo.iter_mut().zip(self.verts.iter()).zip(self.dominant.iter()) {
+        for ((a, &p), &d) in self
+            .albedo
+            .iter_mut()
+            .zip(self.verts.iter())
+            .zip(self.dominant.iter())
+        {
             let region = subject.region(usize::from(d), p, &rest_joints_m);
             *a = albedo(subject.material(region), p, salt ^ region as u32);
         }
@@ -252,6 +301,7 @@ impl<'a> Generator<'a> {
     }
 
     /// The subject of the current clip.
+    #[allow(dead_code)] // API for tests and benches
     pub fn subject(&self) -> Option<&Subject> {
         self.state.as_ref().map(|s| &s.subject)
     }
@@ -261,7 +311,12 @@ impl<'a> Generator<'a> {
     /// the exposed RGB8 image in [`Self::rgb8`].
     pub fn render(&mut self, frame_in_clip: u32) -> Result<FrameInfo, SynthError> {
         let Some(st) = self.state.as_mut() else {
-            return Ok(FrameInfo { subject: 0, frame_in_clip, activity: Activity::Stand, stats: DrawStats::default() });
+            return Ok(FrameInfo {
+                subject: 0,
+                frame_in_clip,
+                activity: Activity::Stand,
+                stats: DrawStats::default(),
+            });
         };
         let subject_id = st.subject.id;
         let t_s = frame_in_clip as f32 / self.cfg.fps;
@@ -277,8 +332,16 @@ impl<'a> Generator<'a> {
         let mut joints_model = [Vec3::ZERO; NUM_JOINTS];
         let mut frames_model = [Affine3A::IDENTITY; NUM_JOINTS];
         decoder
-            .decode_joints_and_frames(&st.subject.betas, &rot, &mut joints_model, &mut frames_model)
-            .map_err(|source| SynthError::Decode { subject: subject_id, source })?;
+            .decode_joints_and_frames(
+                &st.subject.betas,
+                &rot,
+                &mut joints_model,
+                &mut frames_model,
+            )
+            .map_err(|source| SynthError::Decode {
+                subject: subject_id,
+                source,
+            })?;
 
         // The camera: cam_from_model from the posed head frame and the mount.
         let head_from_cam = st.subject.mount.head_from_cam();
@@ -293,12 +356,24 @@ impl<'a> Generator<'a> {
         let transl_cam = j0_cam - st.rest_joints_m[0];
         let mut joints_cam = [Vec3::ZERO; NUM_JOINTS];
         self.body
-            .skin(&st.subject.betas, &rot_cam, transl_cam, &mut self.verts, &mut joints_cam)
-            .map_err(|source| SynthError::Skin { subject: subject_id, source })?;
+            .skin(
+                &st.subject.betas,
+                &rot_cam,
+                transl_cam,
+                &mut self.verts,
+                &mut joints_cam,
+            )
+            .map_err(|source| SynthError::Skin {
+                subject: subject_id,
+                source,
+            })?;
 
         // The floor under the lowest vertex; the world is the model frame shifted.
         let up_cam = r_cm * Vec3::Y;
-        let h_min = self.verts.iter().fold(f32::INFINITY, |m, v| m.min(up_cam.dot(*v)));
+        let h_min = self
+            .verts
+            .iter()
+            .fold(f32::INFINITY, |m, v| m.min(up_cam.dot(*v)));
         let floor_model_y = h_min + model_from_cam.translation.y;
         let offset = Vec3::new(
             sample.path_xz_m[0] - joints_model[0].x,
@@ -313,20 +388,42 @@ impl<'a> Generator<'a> {
         let height = |p: Vec3| (p.y + offset.y).max(0.0);
         let blobs = [
             Blob::new(ground(joints_model[j::PELVIS]), 0.28, 0.3),
-            Blob::new(ground(joints_model[j::L_FOOT]), 0.09, 0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp()),
-            Blob::new(ground(joints_model[j::R_FOOT]), 0.09, 0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp()),
+            Blob::new(
+                ground(joints_model[j::L_FOOT]),
+                0.09,
+                0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp(),
+            ),
+            Blob::new(
+                ground(joints_model[j::R_FOOT]),
+                0.09,
+                0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp(),
+            ),
         ];
         // The held object: in the hand's frame, out along the hand and under the palm.
         let held_from_world = st.scene.held.map(|(size, _)| {
             let side = if st.held_hand == j::L_HAND { 1.0 } else { -1.0 };
-            let local = Affine3A::from_translation(Vec3::new(side * 0.04, -0.5 * size.y - 0.015, 0.0));
+            let local =
+                Affine3A::from_translation(Vec3::new(side * 0.04, -0.5 * size.y - 0.015, 0.0));
             (world_from_model * frames_model[st.held_hand] * local).inverse()
         });
 
         // Draw: body first, then the scene where it is nearer.
-        let light = Light { to_light_in_cam: r_cm * st.to_light_in_world, diffuse: st.diffuse, ambient: st.ambient };
+        let light = Light {
+            to_light_in_cam: r_cm * st.to_light_in_world,
+            diffuse: st.diffuse,
+            ambient: st.ambient,
+        };
         self.canvas.clear();
-        let stats = draw_mesh(&mut self.canvas, &self.fast, &self.params, &self.verts, &self.albedo, &self.faces, &light, &mut self.scratch);
+        let stats = draw_mesh(
+            &mut self.canvas,
+            &self.fast,
+            &self.params,
+            &self.verts,
+            &self.albedo,
+            &self.faces,
+            &light,
+            &mut self.scratch,
+        );
         let view = FrameView {
             cam_from_world,
             to_light_in_world: st.to_light_in_world,
@@ -335,13 +432,25 @@ impl<'a> Generator<'a> {
             blobs: &blobs,
             held_from_world,
         };
-        st.scene.render(&self.rays, &view, &mut self.canvas, &mut self.box_masks);
+        st.scene
+            .render(&self.rays, &view, &mut self.canvas, &mut self.box_masks);
         let mut nrng = Pcg32::new(derive(st.seed, 4, u64::from(frame_in_clip)));
-        st.sensor.expose(&self.canvas.rgb, &self.rays, &self.theta2, &mut nrng, &mut self.rgb8);
+        st.sensor.expose(
+            &self.canvas.rgb,
+            &self.rays,
+            &self.theta2,
+            &mut nrng,
+            &mut self.rgb8,
+        );
         convert(&self.rgb8, self.width, self.cfg.format, &mut self.out);
 
         // Ground truth.
-        let mut gt = GroundTruth { flags: gt_flags::MOUNT_KNOWN, subject_id, betas: st.subject.betas, ..GroundTruth::default() };
+        let mut gt = GroundTruth {
+            flags: gt_flags::MOUNT_KNOWN,
+            subject_id,
+            betas: st.subject.betas,
+            ..GroundTruth::default()
+        };
         for (i, r) in rot_cam.iter().enumerate() {
             gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).to_array();
         }
@@ -352,7 +461,11 @@ impl<'a> Generator<'a> {
             match self.calib.lens.project(*jc) {
                 Some(px) => {
                     gt.joints_2d_px[i] = px.to_array();
-                    if px.x >= 0.0 && px.y >= 0.0 && px.x < self.width as f32 && px.y < self.height as f32 {
+                    if px.x >= 0.0
+                        && px.y >= 0.0
+                        && px.x < self.width as f32
+                        && px.y < self.height as f32
+                    {
                         in_image |= 1 << i;
                     }
                 }
@@ -368,7 +481,12 @@ impl<'a> Generator<'a> {
             *row = [rr.x, rr.y, rr.z, cfh.translation[r]];
         }
         self.last_gt = gt;
-        Ok(FrameInfo { subject: subject_id, frame_in_clip, activity: sample.activity, stats })
+        Ok(FrameInfo {
+            subject: subject_id,
+            frame_in_clip,
+            activity: sample.activity,
+            stats,
+        })
     }
 
     /// The last frame's payload in the configured format.
@@ -384,6 +502,7 @@ impl<'a> Generator<'a> {
         &self.last_gt
     }
     /// The last frame's posed vertices in the camera frame.
+    #[allow(dead_code)] // API for tests and benches
     pub fn vertices_in_cam_m(&self) -> &[Vec3] {
         &self.verts
     }

@@ -51,7 +51,9 @@ impl Mount {
             forward_m: rng.range(r.forward_m.0, r.forward_m.1),
             up_m: rng.range(r.up_m.0, r.up_m.1),
             lateral_m: rng.range(r.lateral_m.0, r.lateral_m.1),
-            pitch_down_rad: rng.range(r.pitch_down_deg.0, r.pitch_down_deg.1).to_radians(),
+            pitch_down_rad: rng
+                .range(r.pitch_down_deg.0, r.pitch_down_deg.1)
+                .to_radians(),
             yaw_rad: rng.range(r.yaw_deg.0, r.yaw_deg.1).to_radians(),
             roll_rad: rng.range(r.roll_deg.0, r.roll_deg.1).to_radians(),
         }
@@ -80,7 +82,14 @@ mod tests {
 
     #[test]
     fn level_mount_looks_down_at_the_pitch() {
-        let m = Mount { forward_m: 0.1, up_m: 0.05, lateral_m: 0.0, pitch_down_rad: 70f32.to_radians(), yaw_rad: 0.0, roll_rad: 0.0 };
+        let m = Mount {
+            forward_m: 0.1,
+            up_m: 0.05,
+            lateral_m: 0.0,
+            pitch_down_rad: 70f32.to_radians(),
+            yaw_rad: 0.0,
+            roll_rad: 0.0,
+        };
         let h = m.head_from_cam();
         let axis_in_head = h.transform_vector3(Vec3::Z);
         // Forward (+z_head) and down (-y_head), 70 degrees below the horizon.

@@ -52,8 +52,9 @@ pub mod j {
 }
 
 /// For each joint its mirror partner (itself for joints on the midline).
-pub const MIRROR: [usize; NUM_JOINTS] =
-    [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22];
+pub const MIRROR: [usize; NUM_JOINTS] = [
+    0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22,
+];
 
 /// Joint limits in degrees, `[x_min, x_max, y_min, y_max, z_min, z_max]`, for the
 /// midline and the left joints; right joints use the mirror (`y`, `z` negated).
@@ -75,7 +76,17 @@ pub const LIMITS_DEG: [[f32; 6]; NUM_JOINTS] = {
     l[j::L_WRIST] = [-60.0, 60.0, -60.0, 60.0, -70.0, 70.0];
     l[j::L_HAND] = [-20.0, 20.0, -20.0, 20.0, -20.0, 20.0];
     // Right side: the mirror of the left.
-    let pairs = [(1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23)];
+    let pairs = [
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (10, 11),
+        (13, 14),
+        (16, 17),
+        (18, 19),
+        (20, 21),
+        (22, 23),
+    ];
     let mut p = 0;
     while p < pairs.len() {
         let (a, b) = pairs[p];
@@ -162,7 +173,10 @@ impl Wobble {
         Self {
             amp_rad: [a * rng.range(0.5, 1.0), a * rng.range(0.3, 0.8)],
             freq_hz: [rng.range(0.1, 0.35), rng.range(0.35, 0.8)],
-            phase_rad: [rng.range(0.0, core::f32::consts::TAU), rng.range(0.0, core::f32::consts::TAU)],
+            phase_rad: [
+                rng.range(0.0, core::f32::consts::TAU),
+                rng.range(0.0, core::f32::consts::TAU),
+            ],
         }
     }
     #[inline]
@@ -265,8 +279,8 @@ impl Clip {
         let walk_w = walk_weight(&self.cur) * (1.0 - w_next) + walk_weight(&self.next) * w_next;
         let cadence_hz = lerp(cadence(&self.cur), cadence(&self.next), w_next);
         let speed_m_s = walk_w * lerp(speed(&self.cur), speed(&self.next), w_next);
-        self.gait_phase_rad =
-            (self.gait_phase_rad + core::f32::consts::TAU * cadence_hz * dt_s) % core::f32::consts::TAU;
+        self.gait_phase_rad = (self.gait_phase_rad + core::f32::consts::TAU * cadence_hz * dt_s)
+            % core::f32::consts::TAU;
         self.heading_rad += self.heading_rate_rad_s * walk_w * dt_s;
         self.path_xz_m[0] += speed_m_s * self.heading_rad.sin() * dt_s;
         self.path_xz_m[1] += speed_m_s * self.heading_rad.cos() * dt_s;
@@ -280,14 +294,19 @@ impl Clip {
                     + self.offset_rad[jn][axis]
                     + self.wobble[jn][axis].at(t_s);
                 let lim = LIMITS_DEG[jn];
-                angles[jn][axis] = v.clamp(lim[2 * axis].to_radians(), lim[2 * axis + 1].to_radians());
+                angles[jn][axis] =
+                    v.clamp(lim[2 * axis].to_radians(), lim[2 * axis + 1].to_radians());
             }
         }
         PoseSample {
             angles,
             heading_rad: self.heading_rad,
             path_xz_m: self.path_xz_m,
-            activity: if w_next < 0.5 { self.cur.activity } else { self.next.activity },
+            activity: if w_next < 0.5 {
+                self.cur.activity
+            } else {
+                self.next.activity
+            },
         }
     }
 }
@@ -306,7 +325,14 @@ fn draw_segment(rng: &mut Pcg32, start_s: f32, prev: Option<Activity>) -> Segmen
         *v = rng.f32();
     }
     let dur_s = rng.range(1.5, 4.0);
-    Segment { activity, start_s, end_s: start_s + dur_s, s, right: rng.chance(0.5), both: rng.chance(0.35) }
+    Segment {
+        activity,
+        start_s,
+        end_s: start_s + dur_s,
+        s,
+        right: rng.chance(0.5),
+        both: rng.chance(0.35),
+    }
 }
 
 fn walk_weight(seg: &Segment) -> f32 {
@@ -387,23 +413,48 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
     let s = &seg.s;
     let tau = core::f32::consts::TAU;
     // Slow drift within the segment, in [-1, 1].
-    let slow = |k: usize| (tau * (0.15 + 0.25 * s[k]) * (t_s - seg.start_s) + s[(k + 5) % 12] * tau).sin();
+    let slow =
+        |k: usize| (tau * (0.15 + 0.25 * s[k]) * (t_s - seg.start_s) + s[(k + 5) % 12] * tau).sin();
     // Relaxed arms, both sides.
-    let (sh, el) = arm(deg(68.0, 82.0, s[0]), deg(-5.0, 15.0, s[1]), deg(5.0, 30.0, s[2]), 0.0);
+    let (sh, el) = arm(
+        deg(68.0, 82.0, s[0]),
+        deg(-5.0, 15.0, s[1]),
+        deg(5.0, 30.0, s[2]),
+        0.0,
+    );
     set_arm(&mut a, false, sh, el);
-    let (sh, el) = arm(deg(68.0, 82.0, s[3]), deg(-5.0, 15.0, s[4]), deg(5.0, 30.0, s[5]), 0.0);
+    let (sh, el) = arm(
+        deg(68.0, 82.0, s[3]),
+        deg(-5.0, 15.0, s[4]),
+        deg(5.0, 30.0, s[5]),
+        0.0,
+    );
     set_arm(&mut a, true, sh, el);
     head(&mut a, deg(-5.0, 20.0, s[6]), deg(-20.0, 20.0, s[7]));
 
     match seg.activity {
         Activity::Stand => {
-            a[j::PELVIS] = [deg(-3.0, 3.0, s[8]), 0.0, deg(-3.0, 3.0, 0.5 + 0.5 * slow(0))];
+            a[j::PELVIS] = [
+                deg(-3.0, 3.0, s[8]),
+                0.0,
+                deg(-3.0, 3.0, 0.5 + 0.5 * slow(0)),
+            ];
             let knee = deg(0.0, 8.0, s[9]);
-            set_pair(&mut a, j::L_HIP, [-knee * 0.5, 0.0, deg(0.0, 6.0, s[10])], [-knee * 0.5, 0.0, deg(0.0, 6.0, s[11])]);
+            set_pair(
+                &mut a,
+                j::L_HIP,
+                [-knee * 0.5, 0.0, deg(0.0, 6.0, s[10])],
+                [-knee * 0.5, 0.0, deg(0.0, 6.0, s[11])],
+            );
             set_pair(&mut a, j::L_KNEE, [knee, 0.0, 0.0], [knee, 0.0, 0.0]);
             if s[9] > 0.6 {
                 // Holding something in front with one hand.
-                let (sh, el) = arm(deg(75.0, 88.0, s[1]), deg(10.0, 30.0, s[2]), deg(60.0, 95.0, s[4]), deg(0.0, 30.0, s[3]));
+                let (sh, el) = arm(
+                    deg(75.0, 88.0, s[1]),
+                    deg(10.0, 30.0, s[2]),
+                    deg(60.0, 95.0, s[4]),
+                    deg(0.0, 30.0, s[3]),
+                );
                 set_arm(&mut a, seg.right, sh, el);
                 head(&mut a, deg(15.0, 40.0, s[6]), deg(-10.0, 10.0, s[7]));
             }
@@ -412,7 +463,9 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             let leg = |ph: f32, amp_hip: f32, amp_knee: f32| -> ([f32; 3], [f32; 3], [f32; 3]) {
                 let hip = deg(3.0, 8.0, s[8]) + amp_hip * ph.sin();
                 let swing = (ph + 0.25).cos().max(0.0);
-                let knee = deg(4.0, 8.0, s[9]) + amp_knee * swing * swing + 0.12 * (ph - 1.9).cos().max(0.0);
+                let knee = deg(4.0, 8.0, s[9])
+                    + amp_knee * swing * swing
+                    + 0.12 * (ph - 1.9).cos().max(0.0);
                 let ankle = 0.15 * ph.cos();
                 ([-hip, 0.0, 0.02], [knee, 0.0, 0.0], [ankle, 0.0, 0.0])
             };
@@ -426,8 +479,18 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             let amp_arm = deg(10.0, 30.0, s[2]);
             let lower = deg(72.0, 84.0, s[3]);
             let elbow = deg(12.0, 35.0, s[4]);
-            let (lsh, lel) = arm(lower, -amp_arm * gait_rad.sin(), elbow + 0.15 * (-gait_rad.sin()).max(0.0), 0.0);
-            let (rsh, rel) = arm(lower, amp_arm * gait_rad.sin(), elbow + 0.15 * gait_rad.sin().max(0.0), 0.0);
+            let (lsh, lel) = arm(
+                lower,
+                -amp_arm * gait_rad.sin(),
+                elbow + 0.15 * (-gait_rad.sin()).max(0.0),
+                0.0,
+            );
+            let (rsh, rel) = arm(
+                lower,
+                amp_arm * gait_rad.sin(),
+                elbow + 0.15 * gait_rad.sin().max(0.0),
+                0.0,
+            );
             set_arm(&mut a, false, lsh, lel);
             set_arm(&mut a, true, rsh, rel);
             a[j::PELVIS] = [deg(0.0, 6.0, s[5]), 0.0, 0.05 * gait_rad.cos()];
@@ -439,17 +502,42 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             let knee = deg(75.0, 110.0, s[9]);
             let abd = deg(0.0, 15.0, s[10]);
             set_pair(&mut a, j::L_HIP, [-hip, 0.0, abd], [-hip, 0.0, abd]);
-            set_pair(&mut a, j::L_KNEE, [knee, 0.0, 0.0], [knee + deg(-10.0, 10.0, s[11]), 0.0, 0.0]);
-            set_pair(&mut a, j::L_ANKLE, [deg(-10.0, 10.0, s[0]), 0.0, 0.0], [deg(-10.0, 10.0, s[1]), 0.0, 0.0]);
+            set_pair(
+                &mut a,
+                j::L_KNEE,
+                [knee, 0.0, 0.0],
+                [knee + deg(-10.0, 10.0, s[11]), 0.0, 0.0],
+            );
+            set_pair(
+                &mut a,
+                j::L_ANKLE,
+                [deg(-10.0, 10.0, s[0]), 0.0, 0.0],
+                [deg(-10.0, 10.0, s[1]), 0.0, 0.0],
+            );
             spine(&mut a, deg(-10.0, 20.0, s[2]), 0.0, 0.0);
             // Hands on the lap, or one arm on a table.
-            let (sh, el) = arm(deg(75.0, 88.0, s[3]), deg(15.0, 40.0, s[4]), deg(40.0, 80.0, s[5]), deg(10.0, 40.0, s[8]));
+            let (sh, el) = arm(
+                deg(75.0, 88.0, s[3]),
+                deg(15.0, 40.0, s[4]),
+                deg(40.0, 80.0, s[5]),
+                deg(10.0, 40.0, s[8]),
+            );
             set_arm(&mut a, false, sh, el);
-            let (sh, el) = arm(deg(75.0, 88.0, s[6]), deg(15.0, 40.0, s[7]), deg(40.0, 80.0, s[1]), deg(10.0, 40.0, s[9]));
+            let (sh, el) = arm(
+                deg(75.0, 88.0, s[6]),
+                deg(15.0, 40.0, s[7]),
+                deg(40.0, 80.0, s[1]),
+                deg(10.0, 40.0, s[9]),
+            );
             set_arm(&mut a, true, sh, el);
             if seg.both {
                 // One arm forward on a table.
-                let (sh, el) = arm(deg(70.0, 88.0, s[3]), deg(40.0, 70.0, s[4]), deg(30.0, 70.0, s[5]), deg(0.0, 30.0, s[10]));
+                let (sh, el) = arm(
+                    deg(70.0, 88.0, s[3]),
+                    deg(40.0, 70.0, s[4]),
+                    deg(30.0, 70.0, s[5]),
+                    deg(0.0, 30.0, s[10]),
+                );
                 set_arm(&mut a, seg.right, sh, el);
             }
             head(&mut a, deg(10.0, 40.0, s[6]), 0.25 * slow(2));
@@ -464,9 +552,19 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             set_pair(&mut a, j::L_ANKLE, [-dorsi, 0.0, 0.0], [-dorsi, 0.0, 0.0]);
             a[j::PELVIS] = [deg(0.0, 15.0, s[0]), 0.0, 0.0];
             spine(&mut a, deg(15.0, 35.0, s[1]), 0.0, 0.0);
-            let (sh, el) = arm(deg(75.0, 90.0, s[2]), deg(30.0, 70.0, s[3]), deg(20.0, 60.0, s[4]), deg(0.0, 30.0, s[5]));
+            let (sh, el) = arm(
+                deg(75.0, 90.0, s[2]),
+                deg(30.0, 70.0, s[3]),
+                deg(20.0, 60.0, s[4]),
+                deg(0.0, 30.0, s[5]),
+            );
             set_arm(&mut a, false, sh, el);
-            let (sh, el) = arm(deg(75.0, 90.0, s[5]), deg(30.0, 70.0, s[6]), deg(20.0, 60.0, s[7]), deg(0.0, 30.0, s[2]));
+            let (sh, el) = arm(
+                deg(75.0, 90.0, s[5]),
+                deg(30.0, 70.0, s[6]),
+                deg(20.0, 60.0, s[7]),
+                deg(0.0, 30.0, s[2]),
+            );
             set_arm(&mut a, true, sh, el);
             head(&mut a, deg(5.0, 35.0, s[1]), 0.2 * slow(3));
         }
@@ -475,31 +573,60 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             let bend = deg(15.0, 40.0, s[9]);
             let knee = deg(0.0, 20.0, s[10]);
             a[j::PELVIS] = [lean, 0.0, 0.0];
-            set_pair(&mut a, j::L_HIP, [-lean - knee * 0.5, 0.0, 0.03], [-lean - knee * 0.5, 0.0, 0.03]);
+            set_pair(
+                &mut a,
+                j::L_HIP,
+                [-lean - knee * 0.5, 0.0, 0.03],
+                [-lean - knee * 0.5, 0.0, 0.03],
+            );
             set_pair(&mut a, j::L_KNEE, [knee, 0.0, 0.0], [knee, 0.0, 0.0]);
-            set_pair(&mut a, j::L_ANKLE, [-knee * 0.5, 0.0, 0.0], [-knee * 0.5, 0.0, 0.0]);
+            set_pair(
+                &mut a,
+                j::L_ANKLE,
+                [-knee * 0.5, 0.0, 0.0],
+                [-knee * 0.5, 0.0, 0.0],
+            );
             spine(&mut a, bend, 0.0, 0.0);
             // Arms hang towards the floor, or reach down to it.
             let hang = lean + bend + deg(-10.0, 30.0, s[11]);
             let (sh, el) = arm(deg(70.0, 85.0, s[0]), hang, deg(5.0, 30.0, s[1]), 0.0);
             set_arm(&mut a, false, sh, el);
-            let (sh, el) = arm(deg(70.0, 85.0, s[2]), hang + deg(-10.0, 10.0, s[3]), deg(5.0, 30.0, s[4]), 0.0);
+            let (sh, el) = arm(
+                deg(70.0, 85.0, s[2]),
+                hang + deg(-10.0, 10.0, s[3]),
+                deg(5.0, 30.0, s[4]),
+                0.0,
+            );
             set_arm(&mut a, true, sh, el);
             head(&mut a, deg(-30.0, 5.0, s[5]), 0.2 * slow(4));
         }
         Activity::Reach => {
             let fwd = deg(45.0, 120.0, s[8]) + 0.2 * slow(0);
             // Mostly straight ahead (lowered 70-92); sometimes out to the side (35-70).
-            let lower = if s[9] < 0.7 { deg(70.0, 92.0, s[9] / 0.7) } else { deg(35.0, 70.0, (s[9] - 0.7) / 0.3) } + 0.1 * slow(1);
+            let lower = if s[9] < 0.7 {
+                deg(70.0, 92.0, s[9] / 0.7)
+            } else {
+                deg(35.0, 70.0, (s[9] - 0.7) / 0.3)
+            } + 0.1 * slow(1);
             let elbow = deg(0.0, 35.0, s[10]);
             let (sh, el) = arm(lower, fwd, elbow, deg(-10.0, 20.0, s[11]));
             set_arm(&mut a, seg.right, sh, el);
             if seg.both {
-                let (sh, el) = arm(lower + deg(-10.0, 10.0, s[0]), fwd + deg(-15.0, 15.0, s[1]), elbow, 0.0);
+                let (sh, el) = arm(
+                    lower + deg(-10.0, 10.0, s[0]),
+                    fwd + deg(-15.0, 15.0, s[1]),
+                    elbow,
+                    0.0,
+                );
                 set_arm(&mut a, !seg.right, sh, el);
             }
             let side = if seg.right { -1.0 } else { 1.0 };
-            spine(&mut a, deg(-5.0, 20.0, s[2]), side * deg(0.0, 20.0, s[3]), 0.0);
+            spine(
+                &mut a,
+                deg(-5.0, 20.0, s[2]),
+                side * deg(0.0, 20.0, s[3]),
+                0.0,
+            );
             head(&mut a, deg(-5.0, 30.0, s[4]), side * deg(0.0, 30.0, s[5]));
         }
         Activity::ArmsCrossed => {
@@ -520,7 +647,12 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             let (sh, el) = arm(lower, fwd, elbow, deg(10.0, 35.0, s[11]));
             set_arm(&mut a, seg.right, sh, el);
             if seg.both {
-                let (sh, el) = arm(lower, fwd + deg(-10.0, 10.0, s[0]), elbow, deg(10.0, 35.0, s[2]));
+                let (sh, el) = arm(
+                    lower,
+                    fwd + deg(-10.0, 10.0, s[0]),
+                    elbow,
+                    deg(10.0, 35.0, s[2]),
+                );
                 set_arm(&mut a, !seg.right, sh, el);
             }
             head(&mut a, deg(0.0, 25.0, s[1]), 0.15 * slow(3));
@@ -531,9 +663,19 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             head(&mut a, deg(-60.0, -25.0, s[10]), 0.4 * slow(4));
             if s[11] > 0.5 {
                 // Hands on the hips.
-                let (sh, el) = arm(deg(55.0, 70.0, s[0]), deg(-25.0, -5.0, s[1]), deg(70.0, 100.0, s[2]), deg(30.0, 60.0, s[6]));
+                let (sh, el) = arm(
+                    deg(55.0, 70.0, s[0]),
+                    deg(-25.0, -5.0, s[1]),
+                    deg(70.0, 100.0, s[2]),
+                    deg(30.0, 60.0, s[6]),
+                );
                 set_arm(&mut a, false, sh, el);
-                let (sh, el) = arm(deg(55.0, 70.0, s[3]), deg(-25.0, -5.0, s[4]), deg(70.0, 100.0, s[5]), deg(30.0, 60.0, s[7]));
+                let (sh, el) = arm(
+                    deg(55.0, 70.0, s[3]),
+                    deg(-25.0, -5.0, s[4]),
+                    deg(70.0, 100.0, s[5]),
+                    deg(30.0, 60.0, s[7]),
+                );
                 set_arm(&mut a, true, sh, el);
             }
         }
@@ -576,7 +718,10 @@ mod tests {
                 for axis in 0..3 {
                     let v = p.angles[jn][axis].to_degrees();
                     let lim = LIMITS_DEG[jn];
-                    assert!(v >= lim[2 * axis] - 1e-3 && v <= lim[2 * axis + 1] + 1e-3, "joint {jn} axis {axis}: {v}");
+                    assert!(
+                        v >= lim[2 * axis] - 1e-3 && v <= lim[2 * axis + 1] + 1e-3,
+                        "joint {jn} axis {axis}: {v}"
+                    );
                     if let Some(q) = prev {
                         // 30 fps: no joint moves faster than 540 deg/s (18 deg per frame; a
                         // knee in the swing phase of a brisk walk reaches about 400 deg/s).
@@ -587,7 +732,10 @@ mod tests {
             }
             prev = Some(p.angles);
         }
-        assert!(seen.iter().all(|s| *s), "every activity appears in 2 minutes: {seen:?}");
+        assert!(
+            seen.iter().all(|s| *s),
+            "every activity appears in 2 minutes: {seen:?}"
+        );
     }
 
     #[test]
@@ -604,10 +752,19 @@ mod tests {
 
     #[test]
     fn axis_angle_round_trip() {
-        for e in [[0.3f32, -0.2, 0.9], [-1.4, 0.1, 0.05], [0.0, 0.0, 0.0], [2.0, 0.4, -0.3]] {
+        for e in [
+            [0.3f32, -0.2, 0.9],
+            [-1.4, 0.1, 0.05],
+            [0.0, 0.0, 0.0],
+            [2.0, 0.4, -0.3],
+        ] {
             let m = euler_to_mat3(e);
             let aa = mat3_to_axis_angle(m);
-            let back = if aa.length() > 0.0 { Mat3::from_axis_angle(aa.normalize(), aa.length()) } else { Mat3::IDENTITY };
+            let back = if aa.length() > 0.0 {
+                Mat3::from_axis_angle(aa.normalize(), aa.length())
+            } else {
+                Mat3::IDENTITY
+            };
             assert!(back.abs_diff_eq(m, 1e-5), "{e:?}");
         }
     }

@@ -37,7 +37,12 @@ pub struct Canvas {
 
 impl Canvas {
     pub fn new(width: usize, height: usize) -> Self {
-        Self { width, height, rgb: vec![[0.0; 3]; width * height], depth_m: vec![f32::INFINITY; width * height] }
+        Self {
+            width,
+            height,
+            rgb: vec![[0.0; 3]; width * height],
+            depth_m: vec![f32::INFINITY; width * height],
+        }
     }
 
     /// Depth to infinity, colour to black.
@@ -72,7 +77,11 @@ pub struct MeshScratch {
 
 impl MeshScratch {
     pub fn new(num_vertices: usize) -> Self {
-        Self { screen_px: vec![Vec2::ZERO; num_vertices], dist_m: vec![0.0; num_vertices], ok: vec![false; num_vertices] }
+        Self {
+            screen_px: vec![Vec2::ZERO; num_vertices],
+            dist_m: vec![0.0; num_vertices],
+            ok: vec![false; num_vertices],
+        }
     }
 }
 
@@ -108,7 +117,10 @@ pub fn draw_mesh<P: Projector + ?Sized>(
     scratch: &mut MeshScratch,
 ) -> DrawStats {
     let mut st = DrawStats::default();
-    let n = vertices_in_cam_m.len().min(scratch.ok.len()).min(albedo.len());
+    let n = vertices_in_cam_m
+        .len()
+        .min(scratch.ok.len())
+        .min(albedo.len());
     for i in 0..n {
         let p = vertices_in_cam_m[i];
         let d = p.length();
@@ -128,7 +140,9 @@ pub fn draw_mesh<P: Projector + ?Sized>(
             continue;
         }
         if !(scratch.ok[i0] && scratch.ok[i1] && scratch.ok[i2]) {
-            let any_near = [i0, i1, i2].iter().any(|&i| scratch.dist_m[i] < params.near_m);
+            let any_near = [i0, i1, i2]
+                .iter()
+                .any(|&i| scratch.dist_m[i] < params.near_m);
             if any_near {
                 st.near += 1;
             } else {
@@ -136,13 +150,21 @@ pub fn draw_mesh<P: Projector + ?Sized>(
             }
             continue;
         }
-        let (p0, p1, p2) = (vertices_in_cam_m[i0], vertices_in_cam_m[i1], vertices_in_cam_m[i2]);
+        let (p0, p1, p2) = (
+            vertices_in_cam_m[i0],
+            vertices_in_cam_m[i1],
+            vertices_in_cam_m[i2],
+        );
         let nrm = (p1 - p0).cross(p2 - p0);
         if nrm.dot(p0) >= 0.0 {
             st.back += 1;
             continue;
         }
-        let (a, mut b, mut c) = (scratch.screen_px[i0], scratch.screen_px[i1], scratch.screen_px[i2]);
+        let (a, mut b, mut c) = (
+            scratch.screen_px[i0],
+            scratch.screen_px[i1],
+            scratch.screen_px[i2],
+        );
         let (da, mut db, mut dc) = (scratch.dist_m[i0], scratch.dist_m[i1], scratch.dist_m[i2]);
         let (ca, mut cb, mut cc) = (albedo[i0], albedo[i1], albedo[i2]);
         let min = a.min(b).min(c);
@@ -189,7 +211,9 @@ pub fn draw_mesh<P: Projector + ?Sized>(
                     let (b0, b1, b2) = (w0 * inv_area, w1 * inv_area, w2 * inv_area);
                     let depth = b0 * da + b1 * db + b2 * dc;
                     let idx = row + x as usize;
-                    if let (Some(zb), Some(px)) = (canvas.depth_m.get_mut(idx), canvas.rgb.get_mut(idx)) {
+                    if let (Some(zb), Some(px)) =
+                        (canvas.depth_m.get_mut(idx), canvas.rgb.get_mut(idx))
+                    {
                         if depth < *zb {
                             *zb = depth;
                             for k in 0..3 {
@@ -229,7 +253,8 @@ mod tests {
     }
     impl Projector for Pinhole {
         fn project(&self, p: Vec3) -> Option<Vec2> {
-            (p.z > 1e-6).then(|| Vec2::new(self.c + self.f * p.x / p.z, self.c + self.f * p.y / p.z))
+            (p.z > 1e-6)
+                .then(|| Vec2::new(self.c + self.f * p.x / p.z, self.c + self.f * p.y / p.z))
         }
     }
 
@@ -244,8 +269,15 @@ mod tests {
         (v, vec![colour; 4], vec![[0, 1, 2], [0, 2, 3]])
     }
 
-    const LIGHT: Light = Light { to_light_in_cam: Vec3::new(0.0, 0.0, -1.0), diffuse: 0.5, ambient: 0.5 };
-    const PARAMS: RasterParams = RasterParams { near_m: 0.01, max_extent_px: 1000.0 };
+    const LIGHT: Light = Light {
+        to_light_in_cam: Vec3::new(0.0, 0.0, -1.0),
+        diffuse: 0.5,
+        ambient: 0.5,
+    };
+    const PARAMS: RasterParams = RasterParams {
+        near_m: 0.01,
+        max_extent_px: 1000.0,
+    };
 
     #[test]
     fn square_covers_exactly_its_pixels_and_culls_its_back() {
@@ -253,7 +285,16 @@ mod tests {
         let (v, a, f) = quad(1.0, 0.25, [200.0, 100.0, 50.0]);
         let mut canvas = Canvas::new(32, 32);
         let mut scratch = MeshScratch::new(4);
-        let st = draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &f, &LIGHT, &mut scratch);
+        let st = draw_mesh(
+            &mut canvas,
+            &lens,
+            &PARAMS,
+            &v,
+            &a,
+            &f,
+            &LIGHT,
+            &mut scratch,
+        );
         // The square spans u, v in [12, 20]: pixel centres 12.5..19.5, 8 x 8 pixels.
         assert_eq!(st.drawn, 2);
         assert_eq!(st.pixels, 64, "the shared diagonal is written once: {st:?}");
@@ -263,7 +304,16 @@ mod tests {
         // Reversed winding: both triangles are back faces.
         let back: Vec<[u32; 3]> = f.iter().map(|t| [t[0], t[2], t[1]]).collect();
         canvas.clear();
-        let st = draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &back, &LIGHT, &mut scratch);
+        let st = draw_mesh(
+            &mut canvas,
+            &lens,
+            &PARAMS,
+            &v,
+            &a,
+            &back,
+            &LIGHT,
+            &mut scratch,
+        );
         assert_eq!((st.drawn, st.back), (0, 2));
     }
 
@@ -276,15 +326,38 @@ mod tests {
         v.extend(v2);
         a.extend(a2);
         for order in [false, true] {
-            let faces: Vec<[u32; 3]> = if order { f.iter().rev().copied().collect() } else { f.clone() };
+            let faces: Vec<[u32; 3]> = if order {
+                f.iter().rev().copied().collect()
+            } else {
+                f.clone()
+            };
             let mut canvas = Canvas::new(32, 32);
             let mut scratch = MeshScratch::new(v.len());
-            draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &faces, &LIGHT, &mut scratch);
-            let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() < 1e-3);
-            assert!(close(canvas.rgb[16 * 32 + 16], [250.0, 0.0, 0.0]), "{:?}", canvas.rgb[16 * 32 + 16]);
+            draw_mesh(
+                &mut canvas,
+                &lens,
+                &PARAMS,
+                &v,
+                &a,
+                &faces,
+                &LIGHT,
+                &mut scratch,
+            );
+            let close = |a: [f32; 3], b: [f32; 3]| {
+                a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() < 1e-3)
+            };
+            assert!(
+                close(canvas.rgb[16 * 32 + 16], [250.0, 0.0, 0.0]),
+                "{:?}",
+                canvas.rgb[16 * 32 + 16]
+            );
             // Distance along the ray, interpolated between the corners (at 1.005 m).
             assert!((canvas.depth_m[16 * 32 + 16] - 1.0).abs() < 0.01);
-            assert!(close(canvas.rgb[16 * 32 + 13], [10.0, 10.0, 10.0]), "{:?}", canvas.rgb[16 * 32 + 13]);
+            assert!(
+                close(canvas.rgb[16 * 32 + 13], [10.0, 10.0, 10.0]),
+                "{:?}",
+                canvas.rgb[16 * 32 + 13]
+            );
         }
     }
 
@@ -294,10 +367,28 @@ mod tests {
         let (v, a, f) = quad(0.005, 0.001, [1.0; 3]);
         let mut canvas = Canvas::new(32, 32);
         let mut scratch = MeshScratch::new(4);
-        let st = draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &f, &LIGHT, &mut scratch);
+        let st = draw_mesh(
+            &mut canvas,
+            &lens,
+            &PARAMS,
+            &v,
+            &a,
+            &f,
+            &LIGHT,
+            &mut scratch,
+        );
         assert_eq!((st.drawn, st.near), (0, 2));
         let (v, a, f) = quad(-1.0, 0.1, [1.0; 3]);
-        let st = draw_mesh(&mut canvas, &lens, &PARAMS, &v, &a, &f, &LIGHT, &mut scratch);
+        let st = draw_mesh(
+            &mut canvas,
+            &lens,
+            &PARAMS,
+            &v,
+            &a,
+            &f,
+            &LIGHT,
+            &mut scratch,
+        );
         assert_eq!((st.drawn, st.out_of_lens), (0, 2));
     }
 }

@@ -32,7 +32,10 @@ const PCG_MUL: u64 = 6_364_136_223_846_793_005;
 impl Pcg32 {
     /// A generator for `seed`; the stream constant comes from the seed too.
     pub fn new(seed: u64) -> Self {
-        let mut r = Self { state: 0, inc: (mix64(seed ^ 0xDA3E_39CB_94B9_5BDB) << 1) | 1 };
+        let mut r = Self {
+            state: 0,
+            inc: (mix64(seed ^ 0xDA3E_39CB_94B9_5BDB) << 1) | 1,
+        };
         r.next_u32();
         r.state = r.state.wrapping_add(mix64(seed));
         r.next_u32();

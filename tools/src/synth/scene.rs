@@ -49,6 +49,7 @@ struct Tile {
 /// Every pixel's unit ray for one lens and image size, and the box-culling tiles.
 pub struct Rays {
     pub width: usize,
+    #[allow(dead_code)] // API
     pub height: usize,
     /// Unit rays in the camera frame; zero where the lens has none.
     pub dirs: Vec<Vec3>,
@@ -109,7 +110,13 @@ impl Rays {
                 });
             }
         }
-        Self { width, height, dirs, valid, tiles }
+        Self {
+            width,
+            height,
+            dirs,
+            valid,
+            tiles,
+        }
     }
 }
 
@@ -146,11 +153,25 @@ pub struct SceneBox {
 
 impl SceneBox {
     /// A box standing on the floor at `(x, z)`, turned by `yaw_rad` about y.
-    pub fn on_floor(x: f32, z: f32, yaw_rad: f32, size_m: Vec3, bottom_m: f32, colour: [f32; 3]) -> Self {
+    pub fn on_floor(
+        x: f32,
+        z: f32,
+        yaw_rad: f32,
+        size_m: Vec3,
+        bottom_m: f32,
+        colour: [f32; 3],
+    ) -> Self {
         let half = size_m * 0.5;
-        let world_from_box =
-            Affine3A::from_rotation_translation(glam::Quat::from_rotation_y(yaw_rad), Vec3::new(x, bottom_m + half.y, z));
-        Self { box_from_world: world_from_box.inverse(), half_m: half, colour, striped: false }
+        let world_from_box = Affine3A::from_rotation_translation(
+            glam::Quat::from_rotation_y(yaw_rad),
+            Vec3::new(x, bottom_m + half.y, z),
+        );
+        Self {
+            box_from_world: world_from_box.inverse(),
+            half_m: half,
+            colour,
+            striped: false,
+        }
     }
     fn centre_in_world(&self) -> Vec3 {
         self.box_from_world.inverse().transform_point3(Vec3::ZERO)
@@ -168,7 +189,11 @@ pub struct Blob {
 
 impl Blob {
     pub fn new(xz_m: Vec2, radius_m: f32, strength: f32) -> Self {
-        Self { xz_m, inv_4r2: 0.25 / (radius_m * radius_m), strength }
+        Self {
+            xz_m,
+            inv_4r2: 0.25 / (radius_m * radius_m),
+            strength,
+        }
     }
 }
 
@@ -216,13 +241,25 @@ impl Scene {
         let room_min_m = Vec3::new(lo.x - m(rng), 0.0, lo.y - m(rng));
         let room_max_m = Vec3::new(hi.x + m(rng), rng.range(2.4, 3.2), hi.y + m(rng));
         let floor_pattern = match rng.weighted(&[0.3, 0.3, 0.25, 0.15]) {
-            0 => FloorPattern::Tiles { size_m: rng.range(0.2, 0.7), grout_m: rng.range(0.004, 0.012) },
-            1 => FloorPattern::Planks { width_m: rng.range(0.08, 0.22), length_m: rng.range(0.6, 1.8) },
-            2 => FloorPattern::Carpet { scale_m: rng.range(0.01, 0.05) },
+            0 => FloorPattern::Tiles {
+                size_m: rng.range(0.2, 0.7),
+                grout_m: rng.range(0.004, 0.012),
+            },
+            1 => FloorPattern::Planks {
+                width_m: rng.range(0.08, 0.22),
+                length_m: rng.range(0.6, 1.8),
+            },
+            2 => FloorPattern::Carpet {
+                scale_m: rng.range(0.01, 0.05),
+            },
             _ => FloorPattern::Concrete,
         };
         let floor_a = match floor_pattern {
-            FloorPattern::Planks { .. } => hsv(rng.range(0.2, 0.6), rng.range(0.35, 0.7), rng.range(0.3, 0.8)),
+            FloorPattern::Planks { .. } => hsv(
+                rng.range(0.2, 0.6),
+                rng.range(0.35, 0.7),
+                rng.range(0.3, 0.8),
+            ),
             FloorPattern::Concrete => {
                 let g = rng.range(90.0, 180.0);
                 [g, g * 0.98, g * 0.95]
@@ -230,15 +267,24 @@ impl Scene {
             _ => cloth_colour(rng),
         };
         let k = rng.range(0.6, 0.9);
-        let floor_b = if rng.chance(0.3) { cloth_colour(rng) } else { [floor_a[0] * k, floor_a[1] * k, floor_a[2] * k] };
+        let floor_b = if rng.chance(0.3) {
+            cloth_colour(rng)
+        } else {
+            [floor_a[0] * k, floor_a[1] * k, floor_a[2] * k]
+        };
         let wall_a = hsv(rng.f32() * 6.0, rng.range(0.0, 0.3), rng.range(0.55, 0.95));
-        let wall = Surface { a: wall_a, b: [wall_a[0] * 0.9, wall_a[1] * 0.9, wall_a[2] * 0.9] };
+        let wall = Surface {
+            a: wall_a,
+            b: [wall_a[0] * 0.9, wall_a[1] * 0.9, wall_a[2] * 0.9],
+        };
         let c = rng.range(180.0, 245.0);
         let mut boxes: [Option<SceneBox>; MAX_BOXES] = [None; MAX_BOXES];
         let mut n = 0usize;
 
         let path_clear = |x: f32, z: f32, r: f32| {
-            path_xz_m.iter().all(|p| (Vec2::new(p[0] - x, p[1] - z)).length() > BODY_CLEARANCE_M + r)
+            path_xz_m
+                .iter()
+                .all(|p| (Vec2::new(p[0] - x, p[1] - z)).length() > BODY_CLEARANCE_M + r)
         };
         // A table in front of a wearer who stays in place.
         let extent = (hi - lo).length();
@@ -251,14 +297,39 @@ impl Scene {
             let width_m = rng.range(0.8, 1.6);
             let height_m = rng.range(0.68, 0.78);
             let top_m = rng.range(0.03, 0.05);
-            let centre = Vec2::from(start) + fwd * (near_m + depth_m * 0.5) + side * rng.range(-0.2, 0.2);
-            let colour = if rng.chance(0.5) { hsv(rng.range(0.3, 0.6), rng.range(0.3, 0.6), rng.range(0.3, 0.7)) } else { cloth_colour(rng) };
-            boxes[n] = Some(SceneBox::on_floor(centre.x, centre.y, heading_rad, Vec3::new(width_m, top_m, depth_m), height_m - top_m, colour));
+            let centre =
+                Vec2::from(start) + fwd * (near_m + depth_m * 0.5) + side * rng.range(-0.2, 0.2);
+            let colour = if rng.chance(0.5) {
+                hsv(
+                    rng.range(0.3, 0.6),
+                    rng.range(0.3, 0.6),
+                    rng.range(0.3, 0.7),
+                )
+            } else {
+                cloth_colour(rng)
+            };
+            boxes[n] = Some(SceneBox::on_floor(
+                centre.x,
+                centre.y,
+                heading_rad,
+                Vec3::new(width_m, top_m, depth_m),
+                height_m - top_m,
+                colour,
+            ));
             n += 1;
             let leg = rng.range(0.035, 0.06);
             for (sx, sz) in [(-1.0f32, -1.0f32), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                let p = centre + side * (sx * (width_m * 0.5 - leg)) + fwd * (sz * (depth_m * 0.5 - leg));
-                boxes[n] = Some(SceneBox::on_floor(p.x, p.y, heading_rad, Vec3::new(leg, height_m - top_m, leg), 0.0, colour));
+                let p = centre
+                    + side * (sx * (width_m * 0.5 - leg))
+                    + fwd * (sz * (depth_m * 0.5 - leg));
+                boxes[n] = Some(SceneBox::on_floor(
+                    p.x,
+                    p.y,
+                    heading_rad,
+                    Vec3::new(leg, height_m - top_m, leg),
+                    0.0,
+                    colour,
+                ));
                 n += 1;
             }
         }
@@ -269,14 +340,25 @@ impl Scene {
             if placed >= want || n >= MAX_BOXES - 1 {
                 break;
             }
-            let size = Vec3::new(rng.range(0.2, 1.0), rng.range(0.15, 1.3), rng.range(0.2, 1.0));
+            let size = Vec3::new(
+                rng.range(0.2, 1.0),
+                rng.range(0.15, 1.3),
+                rng.range(0.2, 1.0),
+            );
             let r = 0.5 * Vec2::new(size.x, size.z).length();
-            let x = rng.range(room_min_m.x + r, (room_max_m.x - r).max(room_min_m.x + r + 1e-3));
-            let z = rng.range(room_min_m.z + r, (room_max_m.z - r).max(room_min_m.z + r + 1e-3));
+            let x = rng.range(
+                room_min_m.x + r,
+                (room_max_m.x - r).max(room_min_m.x + r + 1e-3),
+            );
+            let z = rng.range(
+                room_min_m.z + r,
+                (room_max_m.z - r).max(room_min_m.z + r + 1e-3),
+            );
             let yaw = rng.range(0.0, core::f32::consts::PI);
             let clash = boxes.iter().flatten().any(|b| {
                 let c = b.centre_in_world();
-                Vec2::new(c.x - x, c.z - z).length() < r + Vec2::new(b.half_m.x, b.half_m.z).length()
+                Vec2::new(c.x - x, c.z - z).length()
+                    < r + Vec2::new(b.half_m.x, b.half_m.z).length()
             });
             if !path_clear(x, z, r) || clash {
                 continue;
@@ -289,9 +371,9 @@ impl Scene {
         }
         let held = rng.chance(0.3).then(|| {
             let size = match rng.below(3) {
-                0 => Vec3::new(0.075, 0.01, 0.15),  // phone
-                1 => Vec3::new(0.08, 0.10, 0.08),   // cup
-                _ => Vec3::new(0.16, 0.03, 0.23),   // book
+                0 => Vec3::new(0.075, 0.01, 0.15), // phone
+                1 => Vec3::new(0.08, 0.10, 0.08),  // cup
+                _ => Vec3::new(0.16, 0.03, 0.23),  // book
             };
             (size, cloth_colour(rng))
         });
@@ -299,7 +381,10 @@ impl Scene {
             room_min_m,
             room_max_m,
             floor_pattern,
-            floor: Surface { a: floor_a, b: floor_b },
+            floor: Surface {
+                a: floor_a,
+                b: floor_b,
+            },
             wall,
             ceiling: [c, c, c * 0.97],
             boxes,
@@ -310,7 +395,13 @@ impl Scene {
 
     /// Ray cast every valid pixel and write where the scene is nearer than the canvas.
     /// `box_masks` is scratch of one `u32` per tile.
-    pub fn render(&self, rays: &Rays, view: &FrameView<'_>, canvas: &mut Canvas, box_masks: &mut Vec<u32>) {
+    pub fn render(
+        &self,
+        rays: &Rays,
+        view: &FrameView<'_>,
+        canvas: &mut Canvas,
+        box_masks: &mut Vec<u32>,
+    ) {
         let world_from_cam = view.cam_from_world.inverse();
         let rot_wc = Mat3::from(world_from_cam.matrix3);
         let cam_w = Vec3::from(world_from_cam.translation);
@@ -329,13 +420,28 @@ impl Scene {
         let mut list: [Option<(SceneBox, [f32; 6])>; MAX_BOXES + 1] = [None; MAX_BOXES + 1];
         let mut nb = 0;
         let held_box = match (self.held, view.held_from_world) {
-            (Some((size, colour)), Some(hfw)) => Some(SceneBox { box_from_world: hfw, half_m: size * 0.5, colour, striped: false }),
+            (Some((size, colour)), Some(hfw)) => Some(SceneBox {
+                box_from_world: hfw,
+                half_m: size * 0.5,
+                colour,
+                striped: false,
+            }),
             _ => None,
         };
         for b in self.boxes.iter().flatten().chain(held_box.iter()) {
             let world_from_box = Mat3::from(b.box_from_world.matrix3).transpose();
             let mut s = [0.0f32; 6];
-            for (k, axis) in [Vec3::NEG_X, Vec3::X, Vec3::NEG_Y, Vec3::Y, Vec3::NEG_Z, Vec3::Z].iter().enumerate() {
+            for (k, axis) in [
+                Vec3::NEG_X,
+                Vec3::X,
+                Vec3::NEG_Y,
+                Vec3::Y,
+                Vec3::NEG_Z,
+                Vec3::Z,
+            ]
+            .iter()
+            .enumerate()
+            {
                 s[k] = shade(world_from_box * *axis);
             }
             if nb < list.len() {
@@ -373,15 +479,23 @@ impl Scene {
             }
         }
         // Box-local camera centres and rotations.
-        let mut local: [(Vec3, Mat3); MAX_BOXES + 1] = [(Vec3::ZERO, Mat3::IDENTITY); MAX_BOXES + 1];
+        let mut local: [(Vec3, Mat3); MAX_BOXES + 1] =
+            [(Vec3::ZERO, Mat3::IDENTITY); MAX_BOXES + 1];
         for (bi, entry) in list.iter().enumerate().take(nb) {
             if let Some((b, _)) = entry {
-                local[bi] = (b.box_from_world.transform_point3(cam_w), Mat3::from(b.box_from_world.matrix3) * rot_wc);
+                local[bi] = (
+                    b.box_from_world.transform_point3(cam_w),
+                    Mat3::from(b.box_from_world.matrix3) * rot_wc,
+                );
             }
         }
 
         let w = rays.width;
-        let (rmin_a, rmax_a, cam_a) = (Vec3A::from(self.room_min_m), Vec3A::from(self.room_max_m), Vec3A::from(cam_w));
+        let (rmin_a, rmax_a, cam_a) = (
+            Vec3A::from(self.room_min_m),
+            Vec3A::from(self.room_max_m),
+            Vec3A::from(cam_w),
+        );
         for (ti, t) in rays.tiles.iter().enumerate() {
             if !t.any_valid {
                 continue;
@@ -390,10 +504,19 @@ impl Scene {
             for y in t.y0..t.y1 {
                 for x in t.x0..t.x1 {
                     let idx = y * w + x;
-                    let (Some(&valid), Some(&r), Some(&depth)) = (rays.valid.get(idx), rays.dirs.get(idx), canvas.depth_m.get(idx)) else {
+                    let (Some(&valid), Some(&r), Some(&depth)) = (
+                        rays.valid.get(idx),
+                        rays.dirs.get(idx),
+                        canvas.depth_m.get(idx),
+                    ) else {
                         continue;
                     };
                     if !valid {
+                        continue;
+                    }
+                    // The room is always behind the body (the body is inside it, clear of
+                    // the walls): a body pixel only changes if a box is in front of it.
+                    if mask == 0 && depth.is_finite() {
                         continue;
                     }
                     // Nearest box.
@@ -437,7 +560,9 @@ impl Scene {
                     let colour = if best_t < t_room {
                         match best {
                             Some((bi, face, p)) => match list[bi] {
-                                Some((b, s)) => box_colour(&b, face, p, self.salt) .map(|c| c * s[face]),
+                                Some((b, s)) => {
+                                    box_colour(&b, face, p, self.salt).map(|c| c * s[face])
+                                }
                                 None => [0.0; 3],
                             },
                             None => [0.0; 3],
@@ -454,7 +579,9 @@ impl Scene {
                         let s = room_shade.get(face).copied().unwrap_or(1.0);
                         [base[0] * s, base[1] * s, base[2] * s]
                     };
-                    if let (Some(zb), Some(px)) = (canvas.depth_m.get_mut(idx), canvas.rgb.get_mut(idx)) {
+                    if let (Some(zb), Some(px)) =
+                        (canvas.depth_m.get_mut(idx), canvas.rgb.get_mut(idx))
+                    {
                         *zb = t_hit;
                         *px = colour;
                     }
@@ -466,11 +593,16 @@ impl Scene {
     fn wall_colour(&self, u: f32, h: f32) -> [f32; 3] {
         if h < 0.1 {
             // Skirting board.
-            return [self.wall.a[0] * 0.55, self.wall.a[1] * 0.55, self.wall.a[2] * 0.55];
+            return [
+                self.wall.a[0] * 0.55,
+                self.wall.a[1] * 0.55,
+                self.wall.a[2] * 0.55,
+            ];
         }
         // Panels 1.2 m wide, each a little lighter or darker.
         let (_, panel) = floor_i(u * (1.0 / 1.2));
-        let k = 0.93 + 0.07 * (hash32(panel, 0, 0, self.salt ^ 0x55) >> 8) as f32 * (1.0 / 16_777_216.0);
+        let k = 0.93
+            + 0.07 * (hash32(panel, 0, 0, self.salt ^ 0x55) >> 8) as f32 * (1.0 / 16_777_216.0);
         [self.wall.a[0] * k, self.wall.a[1] * k, self.wall.a[2] * k]
     }
 
@@ -494,21 +626,24 @@ impl Scene {
                 let plank = lattice(irow, icol, 1, self.salt);
                 let fv = v - row * width_m;
                 let seam = (fv < 0.004) as i32 as f32 * (0.008 / footprint_m.max(1e-4)).min(1.0);
-                let grain = tri((u + off) * 9.0 + plank * 5.0 + 2.0 * value_noise2(u * 2.0, v * 20.0, self.salt));
+                let grain = tri((u + off) * 9.0
+                    + plank * 5.0
+                    + 2.0 * value_noise2(u * 2.0, v * 20.0, self.salt));
                 let aa = (0.05 / footprint_m.max(1e-4)).min(1.0);
                 (0.6 * plank + 0.25 * grain * aa + 0.1 + 0.8 * seam, 1.0)
             }
             FloorPattern::Carpet { scale_m } => {
                 let aa = (scale_m * 1.5 / footprint_m.max(1e-4)).min(1.0);
                 let n = value_noise2(u / scale_m, v / scale_m, self.salt);
-                let big = value_noise2(u / (scale_m * 12.0), v / (scale_m * 12.0), self.salt ^ 3);
-                (0.5 + (n - 0.5) * aa * 0.8 + (big - 0.5) * 0.4, 1.0)
+                // Large, soft waves of the pile on top (no second noise: cheap per pixel).
+                let big = tri(u * 0.37 + 0.3 * tri(v * 0.23)) * tri(v * 0.29 + 0.2);
+                (0.5 + (n - 0.5) * aa * 0.8 + (big - 0.25) * 0.5, 1.0)
             }
             FloorPattern::Concrete => {
                 let big = value_noise2(u * 1.3, v * 1.3, self.salt);
-                let fine = value_noise2(u * 25.0, v * 25.0, self.salt ^ 9);
+                let fine = tri(u * 11.0 + 3.0 * tri(v * 7.0)) * tri(v * 13.0 + 2.0 * tri(u * 5.0));
                 let aa = (0.02 / footprint_m.max(1e-4)).min(1.0);
-                (0.6 * big + 0.25 * (fine - 0.5) * aa + 0.2, 1.0)
+                (0.6 * big + 0.25 * (fine - 0.25) * aa + 0.2, 1.0)
             }
         };
         let wt = wt.clamp(0.0, 1.0);
@@ -520,7 +655,11 @@ impl Scene {
             shadow -= bl.strength * f * f;
         }
         let k = shadow.max(0.25) * detail;
-        [(a[0] + (b[0] - a[0]) * wt) * k, (a[1] + (b[1] - a[1]) * wt) * k, (a[2] + (b[2] - a[2]) * wt) * k]
+        [
+            (a[0] + (b[0] - a[0]) * wt) * k,
+            (a[1] + (b[1] - a[1]) * wt) * k,
+            (a[2] + (b[2] - a[2]) * wt) * k,
+        ]
     }
 }
 
@@ -558,9 +697,17 @@ fn ray_box(o: Vec3, d: Vec3, half: Vec3) -> Option<(f32, usize)> {
         return None;
     }
     let face = if t_near == tmin.x {
-        if d.x > 0.0 { 0 } else { 1 }
+        if d.x > 0.0 {
+            0
+        } else {
+            1
+        }
     } else if t_near == tmin.y {
-        if d.y > 0.0 { 2 } else { 3 }
+        if d.y > 0.0 {
+            2
+        } else {
+            3
+        }
     } else if d.z > 0.0 {
         4
     } else {
@@ -606,7 +753,9 @@ mod tests {
                 let c = b.centre_in_world();
                 let r = Vec2::new(b.half_m.x, b.half_m.z).length();
                 for p in &path {
-                    assert!(Vec2::new(c.x - p[0], c.z - p[1]).length() > BODY_CLEARANCE_M + r - 1e-4);
+                    assert!(
+                        Vec2::new(c.x - p[0], c.z - p[1]).length() > BODY_CLEARANCE_M + r - 1e-4
+                    );
                 }
                 assert!(c.x > s.room_min_m.x && c.x < s.room_max_m.x);
             }
