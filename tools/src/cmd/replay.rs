@@ -48,6 +48,25 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// A per-frame line on stdout, above the progress bar when there is one (indicatif drops
+/// `println` on a hidden bar, i.e. when the output is not a terminal).
+fn out_line(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        println!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
+/// A warning on stderr, kept visible whether or not the bar is drawn.
+fn warn_line(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.suspend(|| eprintln!("{line}"));
+    }
+}
+
 fn v3(v: &[Vec3]) -> Vec<[f32; 3]> {
     v.iter().map(|p| p.to_array()).collect()
 }
@@ -125,7 +144,7 @@ pub fn run(a: Args) -> Result<()> {
             Ok(f) => f,
             Err(e) if e.is_corrupt_frame() => {
                 corrupt += 1;
-                bar.println(format!("frame {i}: skipped: {e}"));
+                warn_line(&bar, format!("frame {i}: skipped: {e}"));
                 continue;
             }
             Err(e) => return Err(e).with_context(|| format!("{}: frame {i}", a.recording.display())),
@@ -133,7 +152,7 @@ pub fn run(a: Args) -> Result<()> {
         let meta = frame.meta;
         if let Err(e) = pipeline.process(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, &mut pose) {
             failed += 1;
-            bar.println(format!("frame {i}: skipped: {e}"));
+            warn_line(&bar, format!("frame {i}: skipped: {e}"));
             continue;
         }
         done += 1;
@@ -158,7 +177,7 @@ pub fn run(a: Args) -> Result<()> {
             let head = pose.joints_in_cam_m[15];
             let lw = pose.joints_in_cam_m[20];
             let rw = pose.joints_in_cam_m[21];
-            bar.println(format!(
+            out_line(&bar, format!(
                 "seq {:5}  pelvis ({:+.2} {:+.2} {:+.2}) m  head z {:+.2}  wrists L ({:+.2} {:+.2} {:+.2}) R ({:+.2} {:+.2} {:+.2})  remap {:6.0} us  infer {:7.0} us  decode {:4.0} us{}",
                 pose.seq,
                 pose.joints_in_cam_m[0].x, pose.joints_in_cam_m[0].y, pose.joints_in_cam_m[0].z,

@@ -1,0 +1,63 @@
+//! `f2m replay` on bad input: corrupt frames are skipped, counted and reported while the
+//! run goes on; a missing or malformed model and tables made for another lens or model
+//! are refused with an error that names the file.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn f2m(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(args).output().unwrap()
+}
+
+const REC: &str = "tests/fixtures/replay_small.f2mrec";
+const MODEL: &str = "tests/fixtures/random_edge.onnx";
+
+#[test]
+fn corrupt_frame_is_skipped_and_the_run_goes_on() {
+    let dir = std::env::temp_dir().join(format!("f2m_replay_bad_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rec = dir.join("flipped.f2mrec");
+    let mut bytes = std::fs::read(root().join(REC)).unwrap();
+    let mid = bytes.len() / 2; // inside a middle frame's payload
+    bytes[mid] ^= 0x5a;
+    std::fs::write(&rec, &bytes).unwrap();
+    let out_jsonl = dir.join("out.jsonl");
+    let out = f2m(&["replay", rec.to_str().unwrap(), "--model", MODEL, "--out", out_jsonl.to_str().unwrap(), "-q"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("3 frames replayed, 1 corrupt skipped"), "{stdout}");
+    assert!(stderr.contains("skipped"), "the corrupt frame is reported: {stderr}");
+    let lines = std::fs::read_to_string(&out_jsonl).unwrap().lines().count();
+    assert_eq!(lines, 3);
+}
+
+#[test]
+fn missing_model_names_the_file() {
+    let out = f2m(&["replay", REC, "--model", "no/such/model.onnx"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no/such/model.onnx"), "{stderr}");
+}
+
+#[test]
+fn a_file_that_is_not_a_model_is_refused() {
+    // The recording itself is no ONNX graph.
+    let out = f2m(&["replay", REC, "--model", REC]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("replay_small.f2mrec"), "{stderr}");
+}
+
+#[test]
+fn tables_for_another_lens_are_refused() {
+    // These tables were made for the tiny test model and its own calibration.
+    let out = f2m(&["replay", REC, "--model", MODEL, "--tables", "tests/fixtures/tables_tiny"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("remap.f2mt") && stderr.contains("calibration"), "{stderr}");
+}
