@@ -23,9 +23,8 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use f2m_runtime::frame::PixelFormat;
 use f2m_runtime::link::clock::monotonic_now_ns;
-use f2m_runtime::link::{Heartbeat, Message, Pose as PosePacket, Status, TrackingState};
+use f2m_runtime::link::{Heartbeat, Message, Status, TrackingState};
 use f2m_runtime::pipeline::Pose;
-use glam::Quat;
 
 mod config;
 mod gpio;
@@ -367,7 +366,7 @@ fn run() -> Result<()> {
             eprintln!("fish2meshd: frame {}: {e}", info.seq);
             continue;
         }
-        let packet = pose_packet(&pose, &pipeline);
+        let packet = pipeline.link_packet(&pose);
         let ts_emit_ns = monotonic_now_ns();
         match link.send(ts_emit_ns, &Message::Pose(packet)) {
             Ok(_) => {}
@@ -439,27 +438,4 @@ fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
         .and_then(|l| l.request(linux_embedded_hal::gpio_cdev::LineRequestFlags::OUTPUT, 0, "fish2meshd"))
         .with_context(|| format!("--led: requesting line {line} as an output"))?;
     linux_embedded_hal::CdevPin::new(handle).context("--led: line info")
-}
-
-/// The link packet of a pose: joints in the head frame, rotations as quaternions (the
-/// global orientation moved into the head frame), betas, and the in-view fraction as
-/// confidence.
-fn pose_packet(pose: &Pose, pipeline: &f2m_runtime::pipeline::Pipeline) -> PosePacket {
-    let head_from_cam = pipeline.calibration().cam_from_head.head_from_cam();
-    let mut joints = [[0.0f32; 3]; 24];
-    for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
-        *o = j.to_array();
-    }
-    let mut rotations = [[0.0f32; 4]; 24];
-    for (i, (o, r)) in rotations.iter_mut().zip(pose.rotations.iter()).enumerate() {
-        let r = if i == 0 { glam::Mat3::from(head_from_cam.matrix3) * *r } else { *r };
-        *o = Quat::from_mat3(&r).normalize().to_array();
-    }
-    PosePacket {
-        ts_capture_ns: pose.ts_capture_ns,
-        confidence: pose.in_view_fraction,
-        joints_in_head_m: joints,
-        rotations: Some(rotations),
-        betas: Some(pose.betas),
-    }
 }

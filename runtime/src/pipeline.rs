@@ -175,6 +175,30 @@ impl Pipeline {
         &mut self.engine
     }
 
+    /// The joints-link packet of `pose` (`PROTOCOL.md`): joints in the head frame,
+    /// rotations as unit quaternions with the global orientation moved into the head frame
+    /// (the others are relative to their parents and unchanged), betas, and the in-view
+    /// fraction as the confidence. No allocation.
+    pub fn link_packet(&self, pose: &Pose) -> crate::link::Pose {
+        let head_rot = Mat3::from(self.head_from_cam.matrix3);
+        let mut joints = [[0.0f32; 3]; NUM_JOINTS];
+        for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
+            *o = j.to_array();
+        }
+        let mut rotations = [[0.0f32; 4]; NUM_JOINTS];
+        for (i, (o, r)) in rotations.iter_mut().zip(pose.rotations.iter()).enumerate() {
+            let r = if i == 0 { head_rot * *r } else { *r };
+            *o = glam::Quat::from_mat3(&r).normalize().to_array();
+        }
+        crate::link::Pose {
+            ts_capture_ns: pose.ts_capture_ns,
+            confidence: pose.in_view_fraction.clamp(0.0, 1.0),
+            joints_in_head_m: joints,
+            rotations: Some(rotations),
+            betas: Some(pose.betas),
+        }
+    }
+
     /// The raw model output of the last frame.
     pub fn last_params(&self) -> &[f32; N_PARAMS] {
         &self.params

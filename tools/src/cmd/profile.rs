@@ -30,10 +30,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use f2m_runtime::link::wire::{Message, Pose as PosePacket, Repr, MAX_PACKET_LEN};
+use f2m_runtime::link::wire::{Message, Repr, MAX_PACKET_LEN};
 use f2m_runtime::pipeline::{Pipeline, Pose};
 use f2m_runtime::recording::Reader;
-use glam::{Mat3, Quat};
 use hdrhistogram::Histogram;
 use serde_json::{json, Value};
 
@@ -108,7 +107,7 @@ impl Run {
         }
         let t_emit = Instant::now();
         let mut buf = [0u8; MAX_PACKET_LEN];
-        let repr = Repr { sequence: meta.v4l2_sequence, ts_emit_ns: 0, message: Message::Pose(pose_packet(&self.pose, &self.pipeline)) };
+        let repr = Repr { sequence: meta.v4l2_sequence, ts_emit_ns: 0, message: Message::Pose(self.pipeline.link_packet(&self.pose)) };
         let bytes = repr.write_to(&mut buf);
         std::hint::black_box(bytes);
         let t_end = Instant::now();
@@ -126,29 +125,6 @@ impl Run {
         self.per_frame_us.push(v);
         self.busy_s += e2e_us * 1e-6;
         Ok(())
-    }
-}
-
-/// The link packet of a pose, as `fish2meshd` builds it: joints in the head frame,
-/// rotations as quaternions (the global orientation moved into the head frame), betas,
-/// the in-view fraction as confidence.
-fn pose_packet(pose: &Pose, pipeline: &Pipeline) -> PosePacket {
-    let head_from_cam = pipeline.calibration().cam_from_head.head_from_cam();
-    let mut joints = [[0.0f32; 3]; 24];
-    for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
-        *o = j.to_array();
-    }
-    let mut rotations = [[0.0f32; 4]; 24];
-    for (i, (o, r)) in rotations.iter_mut().zip(pose.rotations.iter()).enumerate() {
-        let r = if i == 0 { Mat3::from(head_from_cam.matrix3) * *r } else { *r };
-        *o = Quat::from_mat3(&r).normalize().to_array();
-    }
-    PosePacket {
-        ts_capture_ns: pose.ts_capture_ns,
-        confidence: pose.in_view_fraction.clamp(0.0, 1.0),
-        joints_in_head_m: joints,
-        rotations: Some(rotations),
-        betas: Some(pose.betas),
     }
 }
 
