@@ -26,6 +26,31 @@ pub fn shipped(rel: &str) -> PathBuf {
     }
 }
 
+/// The pipeline's inputs on the command line, shared by `replay`, `profile` and `eval`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct PipelineArgs {
+    /// Model (ONNX or tract NNEF); default: the shipped edge model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
+    #[arg(long)]
+    pub body: Option<PathBuf>,
+    /// Directory with `remap.f2mt` and `epe.f2mt` for the recording's lens; default: the
+    /// shipped tables when they were made for its lens and the model, otherwise built at
+    /// start.
+    #[arg(long)]
+    pub tables: Option<PathBuf>,
+}
+
+impl PipelineArgs {
+    pub fn model(&self) -> PathBuf {
+        self.model.clone().unwrap_or_else(default_model)
+    }
+    pub fn body(&self) -> PathBuf {
+        self.body.clone().unwrap_or_else(default_body)
+    }
+}
+
 /// The shipped model: the quantised edge graph, else its f32 form.
 pub fn default_model() -> PathBuf {
     for m in ["models/edge/edge_int8.onnx", "models/edge/edge_f32.onnx"] {

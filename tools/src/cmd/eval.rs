@@ -56,15 +56,8 @@ pub struct Args {
     /// `calibration.toml`); default: the lines' `in_image`.
     #[arg(long)]
     pub calib: Option<PathBuf>,
-    /// Model (ONNX or tract NNEF) for a recording; default: the shipped edge model.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// SMPL-layout body model (`.npz`) for the vertex metrics (and the pipeline).
-    #[arg(long)]
-    pub body: Option<PathBuf>,
-    /// Directory with `remap.f2mt` and `epe.f2mt` for the recording's lens.
-    #[arg(long)]
-    pub tables: Option<PathBuf>,
+    #[command(flatten)]
+    pub pipe: session::PipelineArgs,
     /// Write the metrics as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -157,7 +150,7 @@ fn mm(sum: f64, n: f64) -> Value {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let body_path = a.body.clone().unwrap_or_else(session::default_body);
+    let body_path = a.pipe.body();
     let body = BodyModel::load(&body_path).with_context(|| format!("loading the body model {}", body_path.display()))?;
     let mut acc = Acc::new(body);
     let mut notes: Vec<String> = Vec::new();
@@ -246,8 +239,8 @@ fn eval_recording(a: &Args, rec: &Path, body_path: &Path, acc: &mut Acc, notes: 
     }
     let calib = session::recording_calibration(reader.calibration_toml(), rec)?;
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
-    let model = a.model.clone().unwrap_or_else(session::default_model);
-    let built = session::build_pipeline(&model, body_path, a.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout)?;
+    let model = a.pipe.model();
+    let built = session::build_pipeline(&model, body_path, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout)?;
     let mut pipeline = built.pipeline;
     println!("model {} ({}), tables: {}", model.display(), built.report.meta_variant, built.report.tables_from);
     let mut buf = Vec::new();

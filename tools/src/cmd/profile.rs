@@ -43,15 +43,8 @@ pub struct Args {
     /// The recording (`.f2mrec`). Live cameras (`v4l:/dev/videoN`) are profiled on the
     /// device with `fish2meshd`.
     pub recording: String,
-    /// Model (ONNX or tract NNEF); default: the shipped edge model.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
-    #[arg(long)]
-    pub body: Option<PathBuf>,
-    /// Directory with `remap.f2mt` and `epe.f2mt` for this recording's lens.
-    #[arg(long)]
-    pub tables: Option<PathBuf>,
+    #[command(flatten)]
+    pub pipe: session::PipelineArgs,
     /// Frames to measure (the recording is looped when it is shorter); default: its length.
     #[arg(long)]
     pub frames: Option<u32>,
@@ -237,17 +230,17 @@ pub fn run(a: Args) -> Result<()> {
     let period_us = frame_period_us(&mut reader);
     let calib_text = reader.calibration_toml().to_string();
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", path.display()))?.layout;
-    let body = a.body.clone().unwrap_or_else(session::default_body);
+    let body = a.pipe.body();
     let n = a.frames.unwrap_or(n_total) as usize;
     if n == 0 {
         bail!("--frames 0: nothing to measure");
     }
-    let mut models = vec![a.model.clone().unwrap_or_else(session::default_model)];
+    let mut models = vec![a.pipe.model()];
     models.extend(a.vs.clone());
     let mut runs = Vec::new();
     for m in &models {
         let calib = session::recording_calibration(&calib_text, &path)?;
-        let built = session::build_pipeline(m, &body, a.tables.as_deref(), calib, &format!("{} (stored calibration)", path.display()), layout)?;
+        let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", path.display()), layout)?;
         let r = built.report;
         println!(
             "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",

@@ -24,16 +24,8 @@ use crate::session;
 pub struct Args {
     /// The recording (`.f2mrec`).
     pub recording: PathBuf,
-    /// Model (ONNX or tract NNEF); default: the shipped edge model.
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
-    #[arg(long)]
-    pub body: Option<PathBuf>,
-    /// Directory with `remap.f2mt` and `epe.f2mt` for this recording's lens; default: the
-    /// shipped tables when they were made for its lens, otherwise built at start.
-    #[arg(long)]
-    pub tables: Option<PathBuf>,
+    #[command(flatten)]
+    pub pipe: session::PipelineArgs,
     /// Write one JSON line per frame here.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -87,12 +79,12 @@ pub fn run(a: Args) -> Result<()> {
         .read_meta(0)
         .with_context(|| format!("{}: reading frame 0", a.recording.display()))?;
     let layout = first.layout;
-    let model = a.model.clone().unwrap_or_else(session::default_model);
-    let body = a.body.clone().unwrap_or_else(session::default_body);
+    let model = a.pipe.model();
+    let body = a.pipe.body();
     let built = session::build_pipeline(
         &model,
         &body,
-        a.tables.as_deref(),
+        a.pipe.tables.as_deref(),
         calib,
         &format!("{} (stored calibration)", a.recording.display()),
         layout,
