@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use serde::Deserialize;
 
 use crate::link::LinkSpec;
-use crate::source::SourceSpec;
+use f2m_runtime::capture::SourceSpec;
 use crate::Cli;
 
 #[derive(Debug, Default, Deserialize)]
@@ -17,8 +17,8 @@ struct FileConfig {
     link: Option<String>,
     model: Option<PathBuf>,
     calib: Option<PathBuf>,
-    body: Option<PathBuf>,
-    tables: Option<PathBuf>,
+    body: Option<String>,
+    tables: Option<String>,
     frames: Option<u64>,
     heartbeat_ms: Option<u64>,
     pace: Option<bool>,
@@ -37,6 +37,52 @@ struct CameraFile {
     timeout_ms: Option<u64>,
 }
 
+/// Where the joint decoder comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BodySpec {
+    /// The decoder blob linked into the binary at build time (`firmware/build.rs`).
+    Flash,
+    /// An SMPL-layout body model (`.npz`; the joint decoder is derived at start).
+    Npz(PathBuf),
+    /// A joint decoder blob file (`f2m smpl blob`).
+    Blob(PathBuf),
+}
+
+impl std::str::FromStr for BodySpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "" => Err("expected `flash`, a body model `.npz` or a decoder blob (`f2m smpl blob`)".into()),
+            "flash" => Ok(BodySpec::Flash),
+            p if p.ends_with(".npz") => Ok(BodySpec::Npz(PathBuf::from(p))),
+            p => Ok(BodySpec::Blob(PathBuf::from(p))),
+        }
+    }
+}
+
+/// Where the remap and EPE tables come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TablesSpec {
+    /// The tables linked into the binary at build time (`firmware/build.rs`).
+    Flash,
+    /// Compute them at start from the calibration and the model.
+    Build,
+    /// A directory standing for the tables flash partition.
+    Dir(PathBuf),
+}
+
+impl std::str::FromStr for TablesSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "" => Err("expected `flash`, `build` or a directory".into()),
+            "flash" => Ok(TablesSpec::Flash),
+            "build" => Ok(TablesSpec::Build),
+            dir => Ok(TablesSpec::Dir(PathBuf::from(dir))),
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct CameraConfig {
     pub format: String,
@@ -53,8 +99,8 @@ pub struct Config {
     pub link: LinkSpec,
     pub model: PathBuf,
     pub calib: PathBuf,
-    pub body: PathBuf,
-    pub tables: Option<PathBuf>,
+    pub body: BodySpec,
+    pub tables: TablesSpec,
     pub frames: Option<u64>,
     pub heartbeat_ms: u64,
     pub pace: bool,
@@ -121,8 +167,16 @@ impl Partial {
             link,
             model: cli.model.clone().or(f.model).unwrap_or_else(default_model),
             calib: cli.calib.clone().or(f.calib).unwrap_or_else(|| PathBuf::from("calib/default.toml")),
-            body: cli.body.clone().or(f.body).unwrap_or_else(|| PathBuf::from("models/body/open_body.npz")),
-            tables: cli.tables.clone().or(f.tables),
+            body: match (&cli.body, &f.body) {
+                (Some(b), _) => b.clone(),
+                (None, Some(b)) => b.parse().map_err(|e: String| anyhow::anyhow!("{name}: body: {e}"))?,
+                (None, None) => BodySpec::Flash,
+            },
+            tables: match (&cli.tables, &f.tables) {
+                (Some(t), _) => t.clone(),
+                (None, Some(t)) => t.parse().map_err(|e: String| anyhow::anyhow!("{name}: tables: {e}"))?,
+                (None, None) => TablesSpec::Flash,
+            },
             frames: cli.frames.or(f.frames),
             heartbeat_ms: f.heartbeat_ms.unwrap_or(1000).max(10),
             pace: !cli.no_pace && f.pace.unwrap_or(true),

@@ -27,13 +27,13 @@ use f2m_runtime::link::{Heartbeat, Message, Status, TrackingState};
 use f2m_runtime::pipeline::Pose;
 
 mod config;
+mod flash;
 mod gpio;
-mod handoff;
 mod link;
-mod source;
 
 use config::Config;
-use handoff::FrameInfo;
+use f2m_runtime::capture as source;
+use f2m_runtime::handoff::{self, FrameInfo};
 use link::{Link, LinkSpec};
 use source::{CameraRequest, FrameSource, RecordingSource, SourceEvent, SourceSpec, V4lSource};
 
@@ -59,12 +59,15 @@ struct Cli {
     /// source the recording's own calibration is used.
     #[arg(long)]
     calib: Option<PathBuf>,
-    /// SMPL-layout body model (`.npz`).
-    #[arg(long)]
-    body: Option<PathBuf>,
-    /// Directory standing for the tables flash partition (`remap.f2mt`, `epe.f2mt`).
-    #[arg(long)]
-    tables: Option<PathBuf>,
+    /// Joint decoder: `flash` (the blob linked into this binary; the default), an
+    /// SMPL-layout body model (`.npz`), or a decoder blob file (`f2m smpl blob`).
+    #[arg(long, value_name = "flash|NPZ|BLOB")]
+    body: Option<config::BodySpec>,
+    /// Remap and EPE tables: `flash` (linked into this binary at build time; the
+    /// default), `build` (computed at start for the calibration and model), or a directory
+    /// standing for the tables flash partition (`remap.f2mt`, `epe.f2mt`).
+    #[arg(long, value_name = "flash|build|DIR")]
+    tables: Option<config::TablesSpec>,
     /// Camera pixel format: yuyv, grey, mjpeg, rgb24.
     #[arg(long)]
     format: Option<String>,
@@ -183,20 +186,22 @@ fn run() -> Result<()> {
             p.display().to_string(),
         ),
     };
-    let body = f2m_runtime::smpl::BodyModel::load(&cfg.body)
-        .with_context(|| format!("loading the body model {}", cfg.body.display()))?;
-    let decoder = f2m_runtime::smpl::JointDecoder::from_body(&body);
-    drop(body);
+    let decoder = flash::joint_decoder(&cfg.body)?;
     let builder = f2m_runtime::pipeline::PipelineBuilder {
         model: cfg.model.clone(),
         calibration: calib,
         calibration_name: calib_name,
         decoder,
-        tables_dir: cfg.tables.clone(),
+        tables: flash::table_source(&cfg.tables)?,
     };
-    let (mut pipeline, report) = builder
-        .build(layout)
-        .with_context(|| format!("refusing to start with model {}", cfg.model.display()))?;
+    let (mut pipeline, report) = builder.build(layout).map_err(|e| {
+        let hint = match e.to_string().contains("(built in)") {
+            true => "; the tables linked into this binary are for another lens or model: pass \
+                     --tables <dir> (made by `f2m tables`), --tables build, or rebuild with FISH2MESHD_TABLES=<dir>",
+            false => "",
+        };
+        anyhow::anyhow!("refusing to start with model {}: {e}{hint}", cfg.model.display())
+    })?;
     eprintln!(
         "fish2meshd: {} -> model {} ({}, {}x{}), tables {}, ready in {:.0} ms",
         source.describe(),
@@ -217,11 +222,7 @@ fn run() -> Result<()> {
         captured: AtomicU32::new(0),
         source_done: AtomicBool::new(false),
     });
-    let capacity = match layout.pixel_format {
-        PixelFormat::Mjpeg => layout.rgb8_len().max(1 << 16),
-        _ => usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX),
-    };
-    let (producer, mut consumer) = handoff::channel(capacity);
+    let (producer, mut consumer) = handoff::channel(handoff::capacity_for(&layout));
 
     // Capture thread.
     // A recording replayed as fast as possible is lossless (the reader waits for the
@@ -422,6 +423,20 @@ fn run() -> Result<()> {
         pct(0.5),
         pct(0.99),
         latencies_us.last().copied().unwrap_or(0)
+    );
+    // One machine-readable line for tests (tests/vm/run): key=value, rates from the
+    // driver's timestamps of consecutive buffers.
+    let stream_s = src_stats.stream_ns as f64 * 1e-9;
+    let per_s = |n: u64| if stream_s > 0.0 { n as f64 / stream_s } else { 0.0 };
+    eprintln!(
+        "fish2meshd: capture summary: frames={} corrupt={} gaps={} reopens={} stale={} emitted={emitted} pipeline_errors={pipeline_failed} stream_s={stream_s:.3} fps={:.2} driver_fps={:.2}",
+        src_stats.frames,
+        src_stats.corrupt,
+        src_stats.gaps,
+        src_stats.reopens,
+        st.stale_dropped,
+        per_s(src_stats.frames + src_stats.corrupt),
+        per_s(src_stats.seq_steps),
     );
     Ok(())
 }

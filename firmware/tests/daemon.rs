@@ -22,6 +22,8 @@ fn daemon(port: u16, extra: &[&str]) -> Command {
         .arg(format!("udp:127.0.0.1:{port}"))
         .arg("--model")
         .arg(root().join("tests/fixtures/random_edge.onnx"))
+        // The built-in tables are for the shipped model and lens, not this fixture.
+        .args(["--tables", "build"])
         .args(extra)
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
@@ -62,6 +64,43 @@ fn summary_count(stderr: &str, key: &str) -> Option<u64> {
     }
     let i = line.find(key)?;
     line[i + key.len()..].split_whitespace().next()?.trim_end_matches(';').parse().ok()
+}
+
+#[test]
+fn shipped_model_runs_on_the_tables_in_flash() {
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "3", "--no-pace"])
+        .arg("--link")
+        .arg(format!("udp:127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "fish2meshd failed: {stderr}");
+    assert!(stderr.contains("tables built in (from models/edge/tables)"), "{stderr}");
+    let r = drain(&mut rx, |r| r.poses.len() >= 3, Duration::from_secs(5));
+    assert_eq!(r.poses.len(), 3, "{stderr}");
+}
+
+#[test]
+fn tables_in_flash_for_another_model_refuse_to_start() {
+    let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "1", "--link", "udp:127.0.0.1:9"])
+        .arg("--model")
+        .arg(root().join("tests/fixtures/random_edge.onnx"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "must refuse: {stderr}");
+    assert!(stderr.contains("models/edge/tables/") && stderr.contains(".f2mt (built in)"), "names the table: {stderr}");
+    assert!(stderr.contains("model"), "says the model differs: {stderr}");
 }
 
 #[test]

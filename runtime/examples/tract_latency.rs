@@ -13,6 +13,25 @@
 //! also the ones timed. Without `--check` the inputs are fixed pseudo-random values of the
 //! graph's input shapes. `--profile` also times every node of the optimised plan over
 //! the runs and prints the time per op kind (a poor man's `tract dump --profile`).
+//!
+//! ```text
+//! tract_latency --serve --inputs <inputs.npz> <name>=<model.onnx>...
+//! ```
+//!
+//! Serve mode is the tract side of the peer benchmark (`benches/peers/run.py`): it loads
+//! every graph through the runtime's own [`f2m_runtime::infer::Engine`] (shapes pinned,
+//! optimised, one state reused, EPE set once), reads `image` `[K, 1, 3, H, W]` (or
+//! `[K, 3, H, W]`) and `epe` `[1, T, C]` from the npz, prints `ready <name> <load_ms>` per
+//! graph and then `ready`, and answers one line per command on stdin:
+//!
+//! - `run <name> <k>`: copy input `k` into the engine's image tensor (not timed), one
+//!   [`Engine::run`](f2m_runtime::infer::Engine::run), reply
+//!   `ok <wall_ns> <thread_cpu_ns> <p0> ... <p156>` (the 157 outputs, shortest exact f32
+//!   text);
+//! - `probe <n> <reps>`: a square `n x n` by `n x n` f32 matmul (constant right-hand side)
+//!   through tract's own optimised kernel, `reps` timed runs, reply
+//!   `ok <best_ns> <median_ns> <kernel info>`;
+//! - `quit`. A failed command replies `err <message>` and the worker goes on.
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -128,6 +147,9 @@ fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize) -> 
 }
 
 fn main() -> Result<()> {
+    if std::env::args().nth(1).as_deref() == Some("--serve") {
+        return serve::main(std::env::args().skip(2).collect());
+    }
     let a = parse_args()?;
     let mut failed = false;
     for path in &a.models {
@@ -197,4 +219,181 @@ fn main() -> Result<()> {
         bail!("tract output differs from the reference");
     }
     Ok(())
+}
+
+/// The `--serve` worker of the peer benchmark (see the module docs).
+mod serve {
+    use std::io::{BufRead, Write};
+    use std::path::{Path, PathBuf};
+    use std::time::Instant;
+
+    use anyhow::{bail, Context, Result};
+    use f2m_runtime::infer::{Engine, Shapes, N_PARAMS};
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::einsum::EinSum;
+
+    /// Shape and values of one f32 array of an npz written by `np.savez`.
+    fn npz_f32(path: &Path, name: &str) -> Result<(Vec<usize>, Vec<f32>)> {
+        let mut npz =
+            npyz::npz::NpzArchive::open(path).with_context(|| format!("{}: open npz", path.display()))?;
+        let arr = npz
+            .by_name(name)
+            .with_context(|| format!("{}: read array `{name}`", path.display()))?
+            .with_context(|| format!("{}: no array `{name}`", path.display()))?;
+        let shape: Vec<usize> = arr.shape().iter().map(|&d| d as usize).collect();
+        let data: Vec<f32> =
+            arr.into_vec().with_context(|| format!("{}: array `{name}`: expected f32", path.display()))?;
+        Ok((shape, data))
+    }
+
+    /// CPU time of the calling thread, ns (robust to time the scheduler gave to others).
+    fn thread_cpu_ns() -> u64 {
+        #[cfg(unix)]
+        {
+            let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+            // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
+            let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+            if rc == 0 {
+                return ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
+            }
+        }
+        0
+    }
+
+    struct Inputs {
+        h: usize,
+        w: usize,
+        /// `K` images of `3 H W` values each.
+        images: Vec<f32>,
+        epe_tc: (usize, usize),
+        epe: Vec<f32>,
+    }
+
+    impl Inputs {
+        fn read(path: &Path) -> Result<Inputs> {
+            let (ishape, images) = npz_f32(path, "image")?;
+            let (h, w) = match ishape.as_slice() {
+                [_, 1, 3, h, w] | [_, 3, h, w] => (*h, *w),
+                s => bail!("{}: `image`: expected [K, 1, 3, H, W] or [K, 3, H, W], found {s:?}", path.display()),
+            };
+            let (eshape, epe) = npz_f32(path, "epe")?;
+            let epe_tc = match eshape.as_slice() {
+                [1, t, c] => (*t, *c),
+                s => bail!("{}: `epe`: expected [1, T, C], found {s:?}", path.display()),
+            };
+            Ok(Inputs { h, w, images, epe_tc, epe })
+        }
+
+        fn image(&self, k: usize) -> Option<&[f32]> {
+            let n = 3 * self.h * self.w;
+            self.images.get(k.checked_mul(n)?..(k + 1).checked_mul(n)?)
+        }
+    }
+
+    fn run_one(engine: &mut Engine, inputs: &Inputs, k: usize) -> Result<String> {
+        let image = inputs.image(k).with_context(|| format!("input {k}: out of range"))?;
+        engine.image_mut()?.copy_from_slice(image);
+        let mut params = [0f32; N_PARAMS];
+        let c0 = thread_cpu_ns();
+        let t0 = Instant::now();
+        engine.run(&mut params)?;
+        let wall_ns = t0.elapsed().as_nanos();
+        let cpu_ns = thread_cpu_ns().saturating_sub(c0);
+        let mut line = format!("ok {wall_ns} {cpu_ns}");
+        for p in params {
+            line.push(' ');
+            line.push_str(&p.to_string());
+        }
+        Ok(line)
+    }
+
+    /// `n x n` times a constant `n x n` through tract's optimised matmul (f32).
+    fn probe(n: usize, reps: usize) -> Result<String> {
+        if n == 0 || reps == 0 {
+            bail!("probe: expected n >= 1 and reps >= 1");
+        }
+        let mut model = TypedModel::default();
+        let a = model.add_source("a", f32::fact([n, n]))?;
+        let b_vals: Vec<f32> = (0..n * n).map(|i| ((i * 7919) % 1013) as f32 / 1013.0 - 0.5).collect();
+        let b = model.add_const("b", Tensor::from_shape(&[n, n], &b_vals)?)?;
+        let c = model.wire_node("mm", EinSum::new("mk,kn->mn".parse()?, f32::datum_type()), &[a, b])?;
+        model.select_output_outlets(&c)?;
+        let model = model.into_optimized()?;
+        let info: Vec<String> = model
+            .nodes()
+            .iter()
+            .filter(|node| node.op().name().contains("MatMul") || node.op().name().contains("EinSum"))
+            .map(|node| format!("{} {}", node.op().name(), node.op().info().unwrap_or_default().join("; ")))
+            .collect();
+        let plan = model.into_runnable()?;
+        let mut state = plan.spawn()?;
+        let a_vals: Vec<f32> = (0..n * n).map(|i| ((i * 104729) % 997) as f32 / 997.0 - 0.5).collect();
+        let input = Tensor::from_shape(&[n, n], &a_vals)?.into_tvalue();
+        state.run(tvec![input.clone()])?; // warm-up: packing buffers, caches
+        let mut ns = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let t0 = Instant::now();
+            let out = state.run(tvec![input.clone()])?;
+            ns.push(t0.elapsed().as_nanos());
+            drop(out);
+        }
+        ns.sort_unstable();
+        let best = ns.first().copied().unwrap_or(0);
+        let median = ns.get(ns.len() / 2).copied().unwrap_or(0);
+        let info = info.join(" | ").replace(['\n', '\r'], " ");
+        Ok(format!("ok {best} {median} {info}"))
+    }
+
+    pub fn main(args: Vec<String>) -> Result<()> {
+        let mut inputs_path: Option<PathBuf> = None;
+        let mut models: Vec<(String, PathBuf)> = Vec::new();
+        let mut it = args.into_iter();
+        while let Some(s) = it.next() {
+            if s == "--inputs" {
+                inputs_path = Some(it.next().context("--inputs: expected an npz path")?.into());
+            } else if let Some((name, path)) = s.split_once('=') {
+                models.push((name.to_string(), path.into()));
+            } else {
+                bail!("--serve: expected --inputs <npz> and <name>=<model.onnx> arguments, found {s}");
+            }
+        }
+        let inputs_path = inputs_path.context("--serve: expected --inputs <npz>")?;
+        let inputs = Inputs::read(&inputs_path)?;
+        let shapes = Shapes { input_h: inputs.h, input_w: inputs.w, epe: Some(inputs.epe_tc) };
+        let stdout = std::io::stdout();
+        let mut out = stdout.lock();
+        let mut engines: Vec<(String, Engine)> = Vec::new();
+        for (name, path) in models {
+            let t0 = Instant::now();
+            let mut engine = Engine::load(&path, shapes)?;
+            engine.set_epe(&inputs.epe)?;
+            writeln!(out, "ready {name} {:.1}", t0.elapsed().as_secs_f64() * 1e3)?;
+            engines.push((name, engine));
+        }
+        writeln!(out, "ready")?;
+        out.flush()?;
+        for line in std::io::stdin().lock().lines() {
+            let line = line?;
+            let words: Vec<&str> = line.split_whitespace().collect();
+            let reply = match words.as_slice() {
+                ["run", name, k] => match (engines.iter_mut().find(|(n, _)| n == name), k.parse::<usize>()) {
+                    (Some((_, engine)), Ok(k)) => run_one(engine, &inputs, k),
+                    (None, _) => Err(anyhow::anyhow!("run: no graph named {name}")),
+                    (_, Err(e)) => Err(anyhow::anyhow!("run: input id {k}: {e}")),
+                },
+                ["probe", n, reps] => match (n.parse::<usize>(), reps.parse::<usize>()) {
+                    (Ok(n), Ok(reps)) => probe(n, reps),
+                    _ => Err(anyhow::anyhow!("probe: expected `probe <n> <reps>`, found `{line}`")),
+                },
+                ["quit"] => break,
+                _ => Err(anyhow::anyhow!("unknown command `{line}`")),
+            };
+            match reply {
+                Ok(r) => writeln!(out, "{r}")?,
+                Err(e) => writeln!(out, "err {}", format!("{e:#}").replace('\n', " "))?,
+            }
+            out.flush()?;
+        }
+        Ok(())
+    }
 }

@@ -18,6 +18,11 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_op_in_unsafe_fn)]
 
+/// CRC-32 (ISO-HDLC, as zlib and Ethernet) of every checked container: link packets,
+/// tables and the joint decoder blob (recordings use the same CRC with a slice-by-16
+/// table for throughput, `recording::wire`).
+pub(crate) const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
 pub mod epe;
 pub mod frame;
 pub mod lens;
@@ -30,6 +35,10 @@ pub mod table;
 pub mod metrics;
 #[cfg(feature = "std")]
 pub mod recording;
+#[cfg(feature = "std")]
+pub mod handoff;
+#[cfg(feature = "capture")]
+pub mod capture;
 
 #[cfg(feature = "model")]
 pub mod infer;

@@ -273,6 +273,25 @@ impl Pipeline {
     }
 }
 
+/// Where the remap and EPE tables come from.
+#[derive(Clone, Debug)]
+pub enum TableSource {
+    /// Compute both at start from the calibration and the model (tens of milliseconds;
+    /// for a lens that has no tables yet).
+    Build,
+    /// A directory standing for the tables flash partition: `remap.f2mt` and `epe.f2mt`
+    /// made by `f2m tables` for this lens and model, memory-mapped.
+    Dir(PathBuf),
+    /// Tables linked into the binary (`include_table!`): the remap entries are used in
+    /// place, without a copy.
+    Static {
+        remap: &'static [u8],
+        epe: Option<&'static [u8]>,
+        /// Where they came from, for messages (e.g. the directory they were built from).
+        origin: &'static str,
+    },
+}
+
 /// Where the pipeline's parts come from.
 pub struct PipelineBuilder {
     pub model: PathBuf,
@@ -280,9 +299,7 @@ pub struct PipelineBuilder {
     /// Name of the calibration's file, for messages.
     pub calibration_name: String,
     pub decoder: JointDecoder,
-    /// A directory with `remap.f2mt` and `epe.f2mt` made by `f2m tables` for this lens
-    /// and model; `None` builds them at start.
-    pub tables_dir: Option<PathBuf>,
+    pub tables: TableSource,
 }
 
 /// What the builder did, for the caller to report.
@@ -292,6 +309,39 @@ pub struct BuildReport {
     pub input_hw: (u32, u32),
     pub tables_from: String,
     pub load_ms: f64,
+}
+
+/// Check a remap and an EPE table against the calibration and the model; the EPE comes
+/// back as the tensor the engine takes.
+fn checked_tables<'a>(
+    remap: (&Path, Table<'a>),
+    epe: Option<(&Path, Table<'a>)>,
+    meta: &ModelMeta,
+    fingerprint: u64,
+    tokens: usize,
+    dim: usize,
+) -> Result<(&'a [RemapEntry], Option<&'a [f32]>), PipelineError> {
+    let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
+    let (rp, rt) = remap;
+    check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(rp, e))?;
+    let entries = rt.as_remap_entries().map_err(|e| setup(rp, e.to_string()))?;
+    let epe = match (meta.epe, epe) {
+        (EpeKind::None, _) => None,
+        (_, None) => {
+            return Err(setup(
+                rp,
+                format!("epe table: the model ({:?} EPE) needs one next to the remap table, none given", meta.epe),
+            ))
+        }
+        (_, Some((ep, et))) => {
+            if et.kind() != TableKind::EPE {
+                return Err(setup(ep, format!("kind: expected {}, found {}", TableKind::EPE, et.kind())));
+            }
+            et.expect_model(meta.model_id).map_err(|e| setup(ep, e.to_string()))?;
+            Some(crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| setup(ep, e.to_string()))?)
+        }
+    };
+    Ok((entries, epe))
 }
 
 impl PipelineBuilder {
@@ -310,29 +360,38 @@ impl PipelineBuilder {
         let dim = meta.epe_dim as usize;
         let fingerprint = self.calibration.fingerprint();
 
-        let (entries, epe, tables_from) = match &self.tables_dir {
-            Some(dir) => {
+        let (entries, epe, tables_from) = match &self.tables {
+            TableSource::Dir(dir) => {
                 let rp = dir.join("remap.f2mt");
                 let rf = TableFile::open(&rp).map_err(|e| setup(&rp, e.to_string()))?;
-                let rt = rf.table();
-                check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(&rp, e))?;
-                let entries = rt.as_remap_entries().map_err(|e| setup(&rp, e.to_string()))?.to_vec();
-                let epe = if meta.epe == EpeKind::None {
-                    None
-                } else {
-                    let ep = dir.join("epe.f2mt");
-                    let ef = TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?;
-                    let et = ef.table();
-                    if et.kind() != TableKind::EPE {
-                        return Err(setup(&ep, format!("kind: expected {}, found {}", TableKind::EPE, et.kind())));
-                    }
-                    et.expect_model(meta.model_id).map_err(|e| setup(&ep, e.to_string()))?;
-                    let v = crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| setup(&ep, e.to_string()))?;
-                    Some(v.to_vec())
+                let ep = dir.join("epe.f2mt");
+                let ef = match meta.epe {
+                    EpeKind::None => None,
+                    _ => Some(TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?),
                 };
-                (entries, epe, format!("{}", dir.display()))
+                let (entries, epe) = checked_tables(
+                    (&rp, rf.table()),
+                    ef.as_ref().map(|f| (ep.as_path(), f.table())),
+                    &meta,
+                    fingerprint,
+                    tokens,
+                    dim,
+                )?;
+                (RemapEntries::Owned(entries.to_vec()), epe.map(<[f32]>::to_vec), format!("{}", dir.display()))
             }
-            None => {
+            TableSource::Static { remap, epe, origin } => {
+                let rp = PathBuf::from(format!("{origin}/remap.f2mt (built in)"));
+                let ep = PathBuf::from(format!("{origin}/epe.f2mt (built in)"));
+                let rt = Table::parse(remap).map_err(|e| setup(&rp, e.to_string()))?;
+                let et = match epe {
+                    Some(b) => Some(Table::parse(b).map_err(|e| setup(&ep, e.to_string()))?),
+                    None => None,
+                };
+                let (entries, epe) =
+                    checked_tables((&rp, rt), et.map(|t| (ep.as_path(), t)), &meta, fingerprint, tokens, dim)?;
+                (RemapEntries::Static(entries), epe.map(<[f32]>::to_vec), format!("built in (from {origin})"))
+            }
+            TableSource::Build => {
                 let table = RemapTable::build(&self.calibration, &spec)
                     .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
                 let entries = table.entries().to_vec();
@@ -344,7 +403,7 @@ impl PipelineBuilder {
                         Some(index.gather(&meta.epe_table, dim).map_err(|e| setup(&self.model, e.to_string()))?)
                     }
                 };
-                (entries, epe, "built at start".to_string())
+                (RemapEntries::Owned(entries), epe, "built at start".to_string())
             }
         };
         let table = RemapTable::new(
@@ -352,7 +411,7 @@ impl PipelineBuilder {
             self.calibration.height_px,
             meta.input_w,
             meta.input_h,
-            RemapEntries::Owned(entries),
+            entries,
         )
         .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
         let remapper = Remapper::new(table, layout)

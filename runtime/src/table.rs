@@ -56,7 +56,7 @@ mod field {
 }
 
 /// CRC-32/ISO-HDLC (zlib's `crc32`).
-pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+use crate::CRC32;
 
 /// What a table holds. A `u16` newtype so that readers accept kinds they do not know.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

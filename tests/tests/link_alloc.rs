@@ -3,33 +3,14 @@
 
 mod link_common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use f2m_runtime::link::{
     FrameDecoder, FramedWriter, LinkStats, UdpLink, UdpReceiver, MAX_FRAME_LEN, MAX_PACKET_LEN,
 };
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
 // One test in this binary, so no other test thread allocates while counting.
 #[test]
@@ -67,15 +48,15 @@ fn per_packet_path_does_not_allocate() {
         assert_eq!(round(repr), 1);
     }
     // The counter does count.
-    let probe = ALLOCATIONS.load(Ordering::Relaxed);
+    let probe = f2m_tests::alloc::all_threads();
     drop(std::hint::black_box(Vec::<u8>::with_capacity(8)));
-    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), probe + 1);
+    assert_eq!(f2m_tests::alloc::all_threads(), probe + 1);
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = f2m_tests::alloc::all_threads();
     for repr in &sent[200..] {
         round(repr);
     }
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = f2m_tests::alloc::all_threads() - before;
     assert_eq!(allocations, 0, "{allocations} allocations for 1000 packets");
     assert_eq!(stream_stats.received, 1200);
     assert_eq!(rx.stats().received, 1200);

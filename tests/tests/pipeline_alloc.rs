@@ -62,7 +62,7 @@ fn pipeline_stages_allocate_nothing_per_frame() {
         calibration: calib,
         calibration_name: calib_path.display().to_string(),
         decoder: JointDecoder::from_body(&body),
-        tables_dir: None,
+        tables: f2m_runtime::pipeline::TableSource::Build,
     };
     // YUYV: the headset sensor's format; the remap converts to RGB on the fly.
     let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w };

@@ -51,7 +51,7 @@ fn run_golden(model: &str, golden: &str) -> Worst {
         calibration: calib,
         calibration_name: name,
         decoder: JointDecoder::from_body(&body),
-        tables_dir: None,
+        tables: f2m_runtime::pipeline::TableSource::Build,
     };
     let (mut pipeline, _) = builder.build(layout).unwrap();
 

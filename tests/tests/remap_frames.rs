@@ -3,8 +3,6 @@
 //! with the calibration are errors naming expected and found, and the raw-format hot
 //! path allocates nothing (counting allocator, per thread).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 
 use f2m_runtime::frame::{to_rgb8, FrameLayout, PixelFormat};
 use f2m_runtime::lens::{Calibration, Equidistant, Lens, Mount};
@@ -12,32 +10,8 @@ use f2m_runtime::remap::{
     EquirectSpec, FrameError, RemapEntry, RemapTable, Remapper, IMAGENET_MEAN, IMAGENET_STD,
 };
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
 const SPEC: EquirectSpec = EquirectSpec {
     width_px: 40,
@@ -238,12 +212,12 @@ fn raw_formats_allocate_nothing_per_frame() {
         let mut r = Remapper::new(table(w, h), layout(format, w, h, stride)).unwrap();
         let mut tensor = vec![0f32; r.tensor_len()];
         let mut rgb = vec![0u8; r.rgb8_len()];
-        let before = ALLOCS.with(Cell::get);
+        let before = f2m_tests::alloc::this_thread();
         for _ in 0..50 {
             r.remap_tensor(&payload, &mut tensor).unwrap();
             r.remap_rgb8(&payload, &mut rgb).unwrap();
         }
-        let after = ALLOCS.with(Cell::get);
+        let after = f2m_tests::alloc::this_thread();
         assert_eq!(
             after - before,
             0,

@@ -3,46 +3,15 @@
 //! `JointDecoder::decode_joints`, `decode_joints_and_frames`, 6D decoding and
 //! `BodyModel::skin` on the shipped body model, after setup.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 
 use f2m_runtime::smpl::rotation::{axis_angle_to_mat3, rot6d_pose_to_mat3};
 use f2m_runtime::smpl::{Affine3A, BodyModel, JointDecoder, Mat3, Vec3, NUM_JOINTS};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn bump() {
-    // `try_with`: the slot may be gone while a thread shuts down.
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
 fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
+    f2m_tests::alloc::this_thread()
 }
 
 #[test]

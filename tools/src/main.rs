@@ -30,6 +30,8 @@ enum Cmd {
     Smpl(cmd::smpl::Args),
     /// Receive the joints link (UDP, or a file of serial COBS frames) and report drops, corruption and latency.
     Receive(cmd::receive::Args),
+    /// List a V4L2 camera's formats, frame sizes and controls, or set controls (VIDIOC_S_CTRL).
+    Camera(cmd::camera::Args),
     /// Inspect, export and import `.f2mrec` recordings.
     Recording(cmd::recording::Args),
     /// Build the remap and EPE tables for a calibration and a model.
@@ -42,6 +44,8 @@ enum Cmd {
     Profile(cmd::profile::Args),
     /// Accuracy against ground truth: MPJPE, PA-MPJPE, MPVPE, PA-MPVPE, per joint, by visibility.
     Eval(cmd::eval::Args),
+    /// Compare two runs of the same input pose by pose (e.g. aarch64 vs x86), within a tolerance.
+    Compare(cmd::compare::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,12 +62,14 @@ fn main() -> ExitCode {
         Cmd::Synth(a) => cmd::synth::run(a),
         Cmd::Smpl(a) => cmd::smpl::run(a),
         Cmd::Receive(a) => cmd::receive::run(a),
+        Cmd::Camera(a) => cmd::camera::run(a),
         Cmd::Recording(a) => cmd::recording::run(a),
         Cmd::Tables(a) => cmd::tables::run(a),
         Cmd::Equirect(a) => cmd::equirect::run(a),
         Cmd::Replay(a) => cmd::replay::run(a),
         Cmd::Profile(a) => cmd::profile::run(a),
         Cmd::Eval(a) => cmd::eval::run(a),
+        Cmd::Compare(a) => cmd::compare::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use f2m_runtime::frame::FrameLayout;
 use f2m_runtime::lens::{self, Calibration};
-use f2m_runtime::pipeline::{BuildReport, Pipeline, PipelineBuilder};
+use f2m_runtime::pipeline::{BuildReport, Pipeline, PipelineBuilder, TableSource};
 use f2m_runtime::smpl::{BodyModel, JointDecoder};
 use f2m_runtime::table::TableFile;
 
@@ -106,16 +106,16 @@ pub fn build_pipeline(
     layout: FrameLayout,
 ) -> Result<Built> {
     let decoder = load_decoder(body)?;
-    let tables_dir = match tables {
-        Some(t) => Some(t.to_path_buf()),
-        None => tables_for(&default_tables(), &calib, model),
+    let tables = match tables {
+        Some(t) => TableSource::Dir(t.to_path_buf()),
+        None => tables_for(&default_tables(), &calib, model).map_or(TableSource::Build, TableSource::Dir),
     };
     let builder = PipelineBuilder {
         model: model.to_path_buf(),
         calibration: calib,
         calibration_name: calib_name.to_string(),
         decoder,
-        tables_dir,
+        tables,
     };
     let (pipeline, report) = builder
         .build(layout)

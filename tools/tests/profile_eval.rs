@@ -82,10 +82,12 @@ fn profile_writes_every_stage_with_ordered_percentiles() {
 }
 
 #[test]
-fn profile_refuses_a_live_camera_with_a_pointer_to_the_daemon() {
-    let out = Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(["profile", "v4l:/dev/video0"]).output().unwrap();
+fn profile_of_a_missing_camera_names_the_device() {
+    // The live path itself runs against vivid in tests/vm/run.
+    let out = Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(["profile", "v4l:/dev/video-none"]).output().unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("fish2meshd"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/dev/video-none"), "{err}");
 }
 
 #[test]

@@ -368,3 +368,31 @@ fn serial_file_of_cobs_frames() {
     );
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn sigterm_ends_listening_with_every_pose_written() {
+    let dir = scratch("sigterm");
+    let out = dir.join("poses.jsonl");
+    let mut child = f2m()
+        .args(["receive", "--udp", "127.0.0.1:0", "--timeout", "60", "--every", "0", "--out"])
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (first, _stderr) = spawn_stderr_reader(&mut child);
+    let addr = first.strip_prefix("listening on udp ").unwrap_or_else(|| panic!("first line: {first}"));
+    let mut link = UdpLink::connect(addr).unwrap();
+    for i in 0..5u32 {
+        let repr = Repr { sequence: i, ts_emit_ns: monotonic_now_ns(), message: pose(i, monotonic_now_ns()) };
+        link.send_repr(&repr).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: signalling our own child process.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) }, 0);
+    let (status, stdout) = finish(child, Duration::from_secs(10));
+    assert!(status.success(), "exit after SIGTERM: {status:?}\n{stdout}");
+    assert!(stdout.contains("5 poses"), "summary printed: {stdout}");
+    let lines = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(lines.lines().count(), 5, "every received pose flushed to --out");
+}

@@ -89,7 +89,7 @@ const _: () = assert!(packet_len(Kind::Status, 0) == 44);
 // always a length error, never a silently different layout.
 const _: () = assert!(packet_len(Kind::Pose, FLAG_ROTATIONS) != packet_len(Kind::Pose, FLAG_BETAS));
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+use crate::CRC32;
 
 /// The packet kinds of this version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

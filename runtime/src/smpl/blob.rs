@@ -30,7 +30,7 @@ pub const BLOB_MAGIC: [u8; 4] = *b"F2MJ";
 /// The blob format version this build reads and writes.
 pub const BLOB_VERSION: u16 = 1;
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+use crate::CRC32;
 
 mod field {
     use super::{NUM_BETAS, NUM_JOINTS};

@@ -1,4 +1,5 @@
-//! `f2m profile <recording>`: per-stage latency of the device pipeline on recorded frames.
+//! `f2m profile <recording | v4l:/dev/videoN>`: per-stage latency of the device pipeline,
+//! on recorded frames or live from a camera.
 //!
 //! What is measured, per frame (after `--warmup` frames that are run and not counted):
 //! - `decode_remap`, `inference`, `smpl_decode`: the pipeline's own stage timers
@@ -24,12 +25,27 @@
 //!
 //! `--vs <model>` builds a second pipeline and runs both on every frame, alternating which
 //! goes first, so that both see the same frames, caches and thermal state.
+//!
+//! Live (`v4l:/dev/videoN`): the daemon's arrangement, a capture thread and the
+//! latest-frame-wins handoff (`f2m_runtime::capture`, `f2m_runtime::handoff`), at the
+//! camera's own pace. `end_to_end` then runs from the buffer's V4L2 capture timestamp
+//! (`CLOCK_MONOTONIC`) to after the packet is encoded, so it includes the driver, the
+//! dequeue, the copy into the handoff and the wait for the pipeline; coordinated-omission
+//! correction uses the frame period the driver reported. `dropped` is what really
+//! happened: stale frames overwritten in the handoff, sequence gaps (frames the driver
+//! lost), corrupt buffers and pipeline failures. A camera that disappears ends the run
+//! with what was measured so far.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use f2m_runtime::capture::{CameraRequest, FrameSource, SourceEvent, V4lSource};
+use f2m_runtime::frame::{FrameLayout, PixelFormat};
+use f2m_runtime::lens::Calibration;
+use f2m_runtime::handoff::{self, FrameInfo};
+use f2m_runtime::link::clock::monotonic_now_ns;
 use f2m_runtime::link::wire::{Message, Repr, MAX_PACKET_LEN};
 use f2m_runtime::pipeline::{Pipeline, Pose};
 use f2m_runtime::recording::Reader;
@@ -40,8 +56,7 @@ use crate::session;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The recording (`.f2mrec`). Live cameras (`v4l:/dev/videoN`) are profiled on the
-    /// device with `fish2meshd`.
+    /// The recording (`.f2mrec`), or a live camera `v4l:/dev/videoN`.
     pub recording: String,
     #[command(flatten)]
     pub pipe: session::PipelineArgs,
@@ -60,6 +75,15 @@ pub struct Args {
     /// A second model to compare against, run interleaved frame by frame.
     #[arg(long)]
     pub vs: Option<PathBuf>,
+    /// Live camera: its lens calibration; the capture size is the calibration's.
+    #[arg(long, default_value = "calib/default.toml")]
+    pub calib: PathBuf,
+    /// Live camera: pixel format (yuyv, grey, mjpeg, rgb24).
+    #[arg(long, default_value = "yuyv")]
+    pub format: String,
+    /// Live camera: the frame rate to ask for.
+    #[arg(long, default_value_t = 30)]
+    pub fps: u32,
 }
 
 /// Stage names, in table and JSON order.
@@ -88,28 +112,43 @@ impl Run {
         Ok(Run { label, pipeline, pose: Pose::default(), hist, per_frame_us: Vec::with_capacity(frames), failed: 0, busy_s: 0.0 })
     }
 
-    /// Processes one frame; `record` false during warm-up.
-    fn step(&mut self, payload: &[u8], meta: &f2m_runtime::recording::FrameMeta, period_us: u64, record: bool) -> Result<()> {
+    /// Processes one frame; `record` false during warm-up. `live`: end to end runs from
+    /// the frame's capture timestamp, otherwise from now (the frame is in memory).
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        layout: &FrameLayout,
+        payload: &[u8],
+        seq: u32,
+        ts_capture_ns: u64,
+        period_us: u64,
+        record: bool,
+        live: bool,
+    ) -> Result<()> {
         let t0 = Instant::now();
-        if let Err(e) = self.pipeline.process(&meta.layout, payload, meta.v4l2_sequence, meta.ts_capture_ns, &mut self.pose) {
+        if let Err(e) = self.pipeline.process(layout, payload, seq, ts_capture_ns, &mut self.pose) {
             if record {
                 self.failed += 1;
             }
-            eprintln!("{}: frame {}: skipped: {e}", self.label, meta.index);
+            eprintln!("{}: frame seq {seq}: skipped: {e}", self.label);
             return Ok(());
         }
         let t_emit = Instant::now();
         let mut buf = [0u8; MAX_PACKET_LEN];
-        let repr = Repr { sequence: meta.v4l2_sequence, ts_emit_ns: 0, message: Message::Pose(self.pipeline.link_packet(&self.pose)) };
+        let repr = Repr { sequence: seq, ts_emit_ns: 0, message: Message::Pose(self.pipeline.link_packet(&self.pose)) };
         let bytes = repr.write_to(&mut buf);
         std::hint::black_box(bytes);
         let t_end = Instant::now();
+        let now_ns = monotonic_now_ns();
         if !record {
             return Ok(());
         }
         let t = self.pose.times;
         let emit_us = (t_end - t_emit).as_secs_f64() * 1e6;
-        let e2e_us = (t_end - t0).as_secs_f64() * 1e6;
+        let e2e_us = match live {
+            true => now_ns.saturating_sub(ts_capture_ns) as f64 * 1e-3,
+            false => (t_end - t0).as_secs_f64() * 1e6,
+        };
         let v = [t.remap_us, t.infer_us, t.decode_us, emit_us as f32, e2e_us as f32];
         for (h, &x) in self.hist.iter_mut().zip(v.iter()) {
             let us = (x.max(1.0) as u64).min(60_000_000);
@@ -141,6 +180,8 @@ struct Summary {
     stages: Vec<[u64; 6]>,
     fps: f64,
     dropped_stale: u32,
+    /// Frames the camera driver lost (live only).
+    gaps: u32,
     jitter_us: f64,
     frames: usize,
 }
@@ -162,24 +203,26 @@ fn summarise(r: &Run, wall_s: f64, period_us: f64) -> Summary {
     let mean = e2e.iter().sum::<f64>() / n.max(1) as f64;
     let var = e2e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n.max(1) as f64;
     let fps = if wall_s > 0.0 { n as f64 / wall_s } else { 0.0 };
-    Summary { stages, fps, dropped_stale: simulate_stale_drops(&e2e, period_us), jitter_us: var.sqrt(), frames: n }
+    Summary { stages, fps, dropped_stale: simulate_stale_drops(&e2e, period_us), gaps: 0, jitter_us: var.sqrt(), frames: n }
 }
 
-fn print_table(label: &str, s: &Summary, corrupt: u32, failed: u32) {
+fn print_table(label: &str, s: &Summary, corrupt: u32, failed: u32, live: bool) {
     println!("{label}");
     println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", "stage (us)", "min", "p50", "p90", "p99", "p99.9", "max");
     for (name, v) in STAGES.iter().zip(&s.stages) {
         println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", name, v[0], v[1], v[2], v[3], v[4], v[5]);
     }
     println!(
-        "  {} frames, {:.1} fps sustained, jitter {:.0} us, dropped {} ({} stale at the recorded rate, {} corrupt, {} failed)",
+        "  {} frames, {:.1} fps sustained, jitter {:.0} us, dropped {} ({} stale{}, {} corrupt, {} failed{})",
         s.frames,
         s.fps,
         s.jitter_us,
-        s.dropped_stale + corrupt + failed,
+        s.dropped_stale + s.gaps + corrupt + failed,
         s.dropped_stale,
+        if live { "" } else { " at the recorded rate" },
         corrupt,
-        failed
+        failed,
+        if live { format!(", {} lost by the driver", s.gaps) } else { String::new() }
     );
 }
 
@@ -194,8 +237,9 @@ fn summary_json(s: &Summary, corrupt: u32, failed: u32, period_us: u64) -> Value
     json!({
         "stages": stages,
         "fps": s.fps,
-        "dropped": s.dropped_stale + corrupt + failed,
+        "dropped": s.dropped_stale + s.gaps + corrupt + failed,
         "dropped_stale": s.dropped_stale,
+        "driver_gaps": s.gaps,
         "corrupt": corrupt,
         "failed": failed,
         "jitter_us": s.jitter_us,
@@ -214,12 +258,8 @@ fn frame_period_us(reader: &mut Reader) -> u64 {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    if a.recording.starts_with("v4l:") {
-        bail!(
-            "`{}`: live profiling is done on the device: run `fish2meshd --source {}` and read its latency with `f2m receive`; `f2m profile` takes a recording (`.f2mrec`, record one with fish2meshd)",
-            a.recording,
-            a.recording
-        );
+    if let Some(device) = a.recording.strip_prefix("v4l:") {
+        return run_live(&a, PathBuf::from(device));
     }
     let path = PathBuf::from(a.recording.strip_prefix("recording:").unwrap_or(&a.recording));
     let mut reader = Reader::open(&path).with_context(|| format!("opening the recording {}", path.display()))?;
@@ -230,29 +270,12 @@ pub fn run(a: Args) -> Result<()> {
     let period_us = frame_period_us(&mut reader);
     let calib_text = reader.calibration_toml().to_string();
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", path.display()))?.layout;
-    let body = a.pipe.body();
     let n = a.frames.unwrap_or(n_total) as usize;
     if n == 0 {
         bail!("--frames 0: nothing to measure");
     }
-    let mut models = vec![a.pipe.model()];
-    models.extend(a.vs.clone());
-    let mut runs = Vec::new();
-    for m in &models {
-        let calib = session::recording_calibration(&calib_text, &path)?;
-        let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", path.display()), layout)?;
-        let r = built.report;
-        println!(
-            "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",
-            m.display(),
-            r.meta_variant,
-            r.input_hw.1,
-            r.input_hw.0,
-            r.tables_from,
-            r.load_ms
-        );
-        runs.push(Run::new(m.display().to_string(), built.pipeline, n)?);
-    }
+    let calib = session::recording_calibration(&calib_text, &path)?;
+    let mut runs = build_runs(&a, &calib, &format!("{} (stored calibration)", path.display()), layout, n)?;
     println!(
         "{}: {n_total} frames, period {period_us} us; measuring {n} frames after {} warm-up{}",
         path.display(),
@@ -287,17 +310,163 @@ pub fn run(a: Args) -> Result<()> {
             // Alternate which pipeline goes first.
             let idx = if k % 2 == 0 { j } else { count - 1 - j };
             if let Some(r) = runs.get_mut(idx) {
-                r.step(frame.payload, &meta, period_us, record)?;
+                r.step(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, period_us, record, false)?;
             }
         }
     }
     let wall_s = t_measure.map_or(0.0, |t| t.elapsed().as_secs_f64());
 
+    finish(&a, &runs, wall_s, period_us, corrupt, None, &path.display().to_string())
+}
+
+/// One pipeline per model (`--model`, then `--vs`), for frames of `layout` through `calib`.
+fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayout, n: usize) -> Result<Vec<Run>> {
+    let body = a.pipe.body();
+    let mut models = vec![a.pipe.model()];
+    models.extend(a.vs.clone());
+    let mut runs = Vec::new();
+    for m in &models {
+        let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib.clone(), calib_name, layout)?;
+        let r = built.report;
+        println!(
+            "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",
+            m.display(),
+            r.meta_variant,
+            r.input_hw.1,
+            r.input_hw.0,
+            r.tables_from,
+            r.load_ms
+        );
+        runs.push(Run::new(m.display().to_string(), built.pipeline, n)?);
+    }
+    Ok(runs)
+}
+
+/// Live: a capture thread feeds the latest-frame-wins handoff, the pipelines take from it.
+fn run_live(a: &Args, device: PathBuf) -> Result<()> {
+    let calib = f2m_runtime::lens::file::load(&a.calib).with_context(|| format!("loading {}", a.calib.display()))?;
+    let pixel_format = PixelFormat::from_name(&a.format)
+        .with_context(|| format!("--format `{}`: expected yuyv, grey, mjpeg or rgb24", a.format))?;
+    if a.fps == 0 {
+        bail!("--fps 0: expected a frame rate > 0");
+    }
+    let request = CameraRequest {
+        pixel_format,
+        width_px: calib.width_px,
+        height_px: calib.height_px,
+        fps: a.fps,
+        buffers: 4,
+        timeout: std::time::Duration::from_secs(1),
+    };
+    let mut source = V4lSource::open(device.clone(), request).map_err(anyhow::Error::msg)?;
+    let layout = source.layout();
+    let fps = if source.fps() > 0.0 { source.fps() } else { f64::from(a.fps) };
+    let period_us = (1e6 / fps).round() as u64;
+    let n = a.frames.unwrap_or(100) as usize;
+    if n == 0 {
+        bail!("--frames 0: nothing to measure");
+    }
+    let mut runs = build_runs(a, &calib, &a.calib.display().to_string(), layout, n)?;
+    println!("{}: {}; measuring {n} frames after {} warm-up", device.display(), source.describe(), a.warmup);
+
+    let (producer, mut consumer) = handoff::channel(handoff::capacity_for(&layout));
+    let capture = std::thread::Builder::new()
+        .name("capture".into())
+        .spawn(move || {
+            let mut lost = None;
+            loop {
+                let mut closed = false;
+                let ev = source.next_frame(&mut |f| {
+                    let info = FrameInfo { seq: f.seq, ts_capture_ns: f.ts_capture_ns, source_gap: f.gap };
+                    if let Err(handoff::PublishError::Closed) = producer.publish(info, f.bytes) {
+                        closed = true;
+                    }
+                });
+                match ev {
+                    _ if closed => break,
+                    SourceEvent::Frame | SourceEvent::Dropped => {}
+                    SourceEvent::End => break,
+                    SourceEvent::Lost(why) => {
+                        lost = Some(why);
+                        break;
+                    }
+                }
+            }
+            producer.close();
+            (source.stats(), lost)
+        })
+        .context("starting the capture thread")?;
+
+    let mut t_measure = None;
+    let mut stale_at_start = 0u64;
+    let total = a.warmup as usize + n;
+    let mut k = 0usize;
+    let mut timed_out = false;
+    while k < total {
+        if k == a.warmup as usize {
+            stale_at_start = consumer.stats().stale_dropped;
+        }
+        let taken = match consumer.take(std::time::Duration::from_secs(3)) {
+            Ok(Some(t)) => t,
+            Ok(None) => {
+                timed_out = true;
+                break;
+            }
+            Err(handoff::Closed) => break,
+        };
+        let record = k >= a.warmup as usize;
+        if record && t_measure.is_none() {
+            t_measure = Some(Instant::now());
+        }
+        let info = taken.info;
+        let count = runs.len();
+        for j in 0..count {
+            let idx = if k % 2 == 0 { j } else { count - 1 - j };
+            if let Some(r) = runs.get_mut(idx) {
+                r.step(&layout, taken.bytes, info.seq, info.ts_capture_ns, period_us, record, true)?;
+            }
+        }
+        k += 1;
+    }
+    let wall_s = t_measure.map_or(0.0, |t| t.elapsed().as_secs_f64());
+    let stale = consumer.stats().stale_dropped.saturating_sub(stale_at_start);
+    consumer.close();
+    let (stats, lost) = capture.join().map_err(|_| anyhow::anyhow!("the capture thread panicked"))?;
+    if let Some(why) = &lost {
+        eprintln!("{}: camera lost after {k} frames: {why}; reporting what was measured", device.display());
+    }
+    if timed_out {
+        eprintln!("{}: no frame for 3 s after {k} frames; reporting what was measured", device.display());
+    }
+    println!(
+        "{}: {} frames captured at {fps:.2} fps (driver), {} lost by the driver, {} corrupt buffers (whole run, warm-up included)",
+        device.display(),
+        stats.frames,
+        stats.gaps,
+        stats.corrupt
+    );
+    let drops = LiveDrops { stale: stale as u32, gaps: stats.gaps as u32 };
+    finish(a, &runs, wall_s, period_us, stats.corrupt as u32, Some(drops), &device.display().to_string())
+}
+
+/// Real drops of a live run: stale frames overwritten in the handoff, driver sequence gaps.
+#[derive(Clone, Copy)]
+struct LiveDrops {
+    stale: u32,
+    gaps: u32,
+}
+
+/// Tables, ratios, JSON and plot of the runs.
+fn finish(a: &Args, runs: &[Run], wall_s: f64, period_us: u64, corrupt: u32, live: Option<LiveDrops>, what: &str) -> Result<()> {
     let mut summaries = Vec::new();
-    for r in &runs {
+    for r in runs {
         let own_s = if runs.len() > 1 { r.busy_s } else { wall_s };
-        let s = summarise(r, own_s, period_us as f64);
-        print_table(&format!("model {}", r.label), &s, corrupt, r.failed);
+        let mut s = summarise(r, own_s, period_us as f64);
+        if let Some(l) = live {
+            s.dropped_stale = l.stale;
+            s.gaps = l.gaps;
+        }
+        print_table(&format!("model {}", r.label), &s, corrupt, r.failed, live.is_some());
         summaries.push(s);
     }
     if let (Some(s0), Some(s1)) = (summaries.first(), summaries.get(1)) {
@@ -308,7 +477,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if runs.iter().all(|r| r.per_frame_us.is_empty()) {
-        bail!("no frame of {} could be processed", path.display());
+        bail!("no frame of {what} could be processed");
     }
 
     if let Some(p) = &a.json {
@@ -335,7 +504,7 @@ pub fn run(a: Args) -> Result<()> {
         println!("json: {}", p.display());
     }
     if let Some(p) = &a.plot {
-        let svg = plot_svg(&runs);
+        let svg = plot_svg(runs);
         std::fs::write(p, svg).with_context(|| format!("writing {}", p.display()))?;
         println!("plot: {}", p.display());
     }

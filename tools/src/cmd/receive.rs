@@ -3,7 +3,10 @@
 //! duplicates, reordering and latency, periodically on stderr and as a summary on stdout.
 //! Poses go to `--out` as JSON lines; heartbeats and status packets are logged to stderr.
 //!
-//! Exit status: 0 after `--count` packets, on `--timeout`, or at the end of the file,
+//! SIGINT or SIGTERM ends listening like `--timeout` does: the summary is printed and
+//! every pose already received is in `--out`.
+//!
+//! Exit status: 0 after `--count` packets or `--poses` poses, on `--timeout`, on a signal, or at the end of the file,
 //! when at least one packet arrived; 1 (with a message naming the source) when none did.
 
 use std::fmt::Display;
@@ -38,6 +41,9 @@ pub struct Args {
     /// Stop after N packets of any kind (duplicates not counted).
     #[arg(long, value_name = "N")]
     count: Option<u64>,
+    /// Stop after N poses (heartbeats and status packets not counted).
+    #[arg(long, value_name = "N")]
+    poses: Option<u64>,
     /// Stop after S seconds of listening (UDP).
     #[arg(long, value_name = "S")]
     timeout: Option<f64>,
@@ -268,7 +274,23 @@ impl Report {
     }
 }
 
+/// Set by SIGINT / SIGTERM: stop listening, report, flush.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, std::sync::atomic::Ordering::SeqCst);
+}
+
+fn stop_requested() -> bool {
+    STOP.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 pub fn run(a: Args) -> Result<()> {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+    }
     if Duration::try_from_secs_f64(a.every).is_err() {
         bail!("--every is {}, expected a number of seconds >= 0", a.every);
     }
@@ -295,7 +317,7 @@ fn run_udp(addr: &str, a: &Args) -> Result<()> {
     let every = (a.every > 0.0).then(|| Duration::from_secs_f64(a.every));
     let mut next_progress = every.map(|e| report.started + e);
     loop {
-        if a.count.is_some_and(|n| rx.stats().received >= n) {
+        if a.count.is_some_and(|n| rx.stats().received >= n) || a.poses.is_some_and(|n| report.poses >= n) || stop_requested() {
             break;
         }
         let now = Instant::now();
@@ -316,6 +338,8 @@ fn run_udp(addr: &str, a: &Args) -> Result<()> {
             Ok(Some(accepted)) => report.on_accepted(&accepted)?,
             Ok(None) => {}
             Err(e @ UdpRecvError::Decode { .. }) => report.on_corrupt(e),
+            // A signal interrupts the wait (EINTR): stop as asked.
+            Err(_) if stop_requested() => break,
             Err(e) => return Err(e.into()),
         }
     }
@@ -366,7 +390,7 @@ fn run_file(path: &PathBuf, a: &Args) -> Result<()> {
                     ));
                 }
             }
-            if a.count.is_some_and(|c| stats.received >= c) {
+            if a.count.is_some_and(|c| stats.received >= c) || a.poses.is_some_and(|n| report.poses >= n) {
                 break 'read;
             }
         }

@@ -1,4 +1,3 @@
-#![allow(dead_code)]
 //! Latest-frame-wins handoff between the capture thread and the inference thread.
 //!
 //! Contract:
@@ -83,6 +82,15 @@ pub struct Mailbox {
     inner: Mutex<Inner>,
     ready: Condvar,
     capacity: usize,
+}
+
+/// The buffer size a handoff needs for frames of `layout`: the payload of a raw format;
+/// for MJPEG (compressed, variable) the size of the decoded frame, at least 64 KiB.
+pub fn capacity_for(layout: &crate::frame::FrameLayout) -> usize {
+    match layout.pixel_format {
+        crate::frame::PixelFormat::Mjpeg => layout.rgb8_len().max(1 << 16),
+        _ => usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX),
+    }
 }
 
 /// A handoff with buffers of `capacity` bytes.

@@ -15,8 +15,8 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use f2m_runtime::frame::{FrameLayout, PixelFormat};
-use f2m_runtime::recording::Reader;
+use crate::frame::{FrameLayout, PixelFormat};
+use crate::recording::Reader;
 
 /// Counters of a source.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -27,6 +27,10 @@ pub struct SourceStats {
     /// Buffers dropped because the driver flagged them or they were short.
     pub corrupt: u64,
     pub reopens: u64,
+    /// Capture-timestamp time covered by consecutive buffers of one stream (not across a
+    /// reopen), and the sequence numbers it advanced by: their ratio is the driver's rate.
+    pub stream_ns: u64,
+    pub seq_steps: u64,
 }
 
 /// One frame, borrowed from the source until the callback returns.
@@ -161,7 +165,7 @@ impl FrameSource for RecordingSource {
         let frame = match self.reader.read_frame(index, &mut self.buf) {
             Ok(fr) => fr,
             Err(e) if e.is_corrupt_frame() => {
-                eprintln!("fish2meshd: {e}; frame skipped");
+                eprintln!("capture: {e}; frame skipped");
                 self.stats.corrupt += 1;
                 return SourceEvent::Dropped;
             }
@@ -187,7 +191,7 @@ impl FrameSource for RecordingSource {
             layout: meta.layout,
             bytes: frame.payload,
             seq: meta.v4l2_sequence,
-            ts_capture_ns: f2m_runtime::link::clock::monotonic_now_ns(),
+            ts_capture_ns: crate::link::clock::monotonic_now_ns(),
             gap,
         });
         SourceEvent::Frame
@@ -242,6 +246,7 @@ pub struct V4lSource {
     open: Option<Open>,
     stats: SourceStats,
     last_seq: Option<u32>,
+    last_ts_ns: u64,
     layout: FrameLayout,
 }
 
@@ -265,6 +270,9 @@ fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, String> {
     fmt.width = req.width_px;
     fmt.height = req.height_px;
     fmt.fourcc = fourcc_of(req.pixel_format);
+    // Let the driver pick its stride: G_FMT's bytesperline belongs to the previous size
+    // (a driver may keep a larger one as line padding, e.g. vivid after scaling).
+    fmt.stride = 0;
     let fmt = dev
         .set_format(&fmt)
         .map_err(|e| format!("{}: VIDIOC_S_FMT: {e}", device.display()))?;
@@ -304,11 +312,16 @@ fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, String> {
 }
 
 impl V4lSource {
+    /// The frame rate the driver reported after it was set (0 when unknown or closed).
+    pub fn fps(&self) -> f64 {
+        self.open.as_ref().map_or(0.0, |o| o.fps_read_back)
+    }
+
     pub fn open(device: PathBuf, request: CameraRequest) -> Result<Self, String> {
         let open = open_camera(&device, &request)?;
         let layout = open.layout;
         eprintln!(
-            "fish2meshd: {}: {} {}x{} stride {} at {:.2} fps (asked {})",
+            "capture: {}: {} {}x{} stride {} at {:.2} fps (asked {})",
             device.display(),
             layout.pixel_format,
             layout.width_px,
@@ -317,7 +330,7 @@ impl V4lSource {
             open.fps_read_back,
             request.fps
         );
-        Ok(V4lSource { device, request, open: Some(open), stats: SourceStats::default(), last_seq: None, layout })
+        Ok(V4lSource { device, request, open: Some(open), stats: SourceStats::default(), last_seq: None, last_ts_ns: 0, layout })
     }
 }
 
@@ -366,24 +379,35 @@ impl FrameSource for V4lSource {
                 ));
             }
         };
+        let ts_capture_ns = meta.timestamp.sec as u64 * 1_000_000_000 + meta.timestamp.usec as u64 * 1000;
         let gap = match self.last_seq {
-            Some(prev) => meta.sequence.wrapping_sub(prev).saturating_sub(1),
+            Some(prev) => {
+                let steps = meta.sequence.wrapping_sub(prev);
+                self.stats.seq_steps += u64::from(steps);
+                self.stats.stream_ns += ts_capture_ns.saturating_sub(self.last_ts_ns);
+                steps.saturating_sub(1)
+            }
             None => 0,
         };
         self.last_seq = Some(meta.sequence);
+        self.last_ts_ns = ts_capture_ns;
         self.stats.gaps += gap as u64;
         if meta.flags.contains(v4l::buffer::Flags::ERROR) {
             self.stats.corrupt += 1;
             return SourceEvent::Dropped;
         }
-        let used = (meta.bytesused as usize).min(buf.len());
-        let bytes = &buf[..used];
         let layout = open.layout;
+        let mut used = (meta.bytesused as usize).min(buf.len());
+        if layout.pixel_format != PixelFormat::Mjpeg {
+            // `bytesused` is `bytesperline * height`: the last row's padding is not part of
+            // the image, and the handoff is sized for exactly what the layout needs.
+            used = used.min(usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX));
+        }
+        let bytes = &buf[..used];
         if layout.check(bytes.len()).is_err() {
             self.stats.corrupt += 1;
             return SourceEvent::Dropped;
         }
-        let ts_capture_ns = meta.timestamp.sec as u64 * 1_000_000_000 + meta.timestamp.usec as u64 * 1000;
         self.stats.frames += 1;
         f(Frame { layout, bytes, seq: meta.sequence, ts_capture_ns, gap });
         SourceEvent::Frame
