@@ -104,7 +104,13 @@ def losses(params, b, decoder, w):
     rot, betas, cam_t, joints = decode(params, decoder)
     l_smpl = (rot[:, 1:] - b["rotmats"][:, 1:]).square().mean() + w["w_beta"] * (betas - b["betas"]).square().mean()
     l_orient = (rot[:, 0] - b["rotmats"][:, 0]).abs().mean()
-    l_3d = (joints - b["joints_in_cam_m"]).abs().mean()
+    gt = b["joints_in_cam_m"]
+    if w.get("j3d_frame", "cam") == "root":
+        # pelvis-relative joints (the body's own shape, what PA-MPJPE scores) plus the
+        # pelvis position itself, so the placement in the camera frame is still learned
+        l_3d = ((joints - joints[:, :1]) - (gt - gt[:, :1])).abs().mean() + (joints[:, 0] - gt[:, 0]).abs().mean()
+    else:
+        l_3d = (joints - gt).abs().mean()
     lens = b["lens"][:, None, :]
     width = b["fisheye_wh"][:, None, 0:1]
     p2 = project_kb(joints, lens) / width
@@ -213,6 +219,8 @@ def main(argv=None):
     ap.add_argument("--b", type=float, default=5.0)
     ap.add_argument("--c", type=float, default=1.0)
     ap.add_argument("--w-beta", type=float, default=0.1)
+    ap.add_argument("--j3d-frame", default="cam", choices=["cam", "root"],
+                    help="L_3D on joints in the camera frame, or pelvis-relative joints + the pelvis")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--ckpt-every", type=int, default=250)
@@ -264,7 +272,7 @@ def main(argv=None):
         rng.bit_generator.state = ck["np_rng"]
         torch.set_rng_state(ck["torch_rng"])
         print(f"resumed {last} at step {step}", flush=True)
-    weights = {"a": a.a, "b": a.b, "c": a.c, "w_beta": a.w_beta}
+    weights = {"a": a.a, "b": a.b, "c": a.c, "w_beta": a.w_beta, "j3d_frame": a.j3d_frame}
     log = open(os.path.join(a.out, "log.jsonl"), "a")
     json.dump({"kind": "start", "step": step, "time": time.time(), "args": vars(a), "config": cfg.__dict__,
                "n_train": train.n}, log, default=str)
