@@ -108,14 +108,17 @@ pub struct Config {
     pub camera: CameraConfig,
 }
 
-/// The shipped model: the quantised edge graph, else its f32 form.
+/// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
+/// runs faster on this CPU ([`f2m_runtime::infer::preferred_form`]: int8 on aarch64), else
+/// the one that is there.
 fn default_model() -> PathBuf {
-    for m in ["models/edge/edge_int8.onnx", "models/edge/edge_f32.onnx"] {
-        if Path::new(m).exists() {
-            return PathBuf::from(m);
-        }
-    }
-    PathBuf::from("models/edge/edge_int8.onnx")
+    let (form, _) = f2m_runtime::infer::preferred_form();
+    f2m_runtime::infer::pick_graph(
+        PathBuf::from("models/edge/edge_f32.onnx"),
+        PathBuf::from("models/edge/edge_int8.onnx"),
+        form,
+        |p| p.exists(),
+    )
 }
 
 pub struct Partial {

@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p f2m-runtime --example tract_latency -- <model.onnx>... \
-//!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile]
+//!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile] [--kernels]
 //! ```
 //!
 //! For each graph it prints one line: load+optimise time, median, p99 and min of `runs`
@@ -12,7 +12,10 @@
 //! of `|tract - params| / max|params|` exceeds `--rtol`; the inputs of the npz are then
 //! also the ones timed. Without `--check` the inputs are fixed pseudo-random values of the
 //! graph's input shapes. `--profile` also times every node of the optimised plan over
-//! the runs and prints the time per op kind (a poor man's `tract dump --profile`).
+//! the runs and prints the time per op kind (a poor man's `tract dump --profile`);
+//! `--kernels` (implies `--profile`) splits the matmuls by the tract-linalg kernel each one
+//! runs (`OptMatMul [avx2_mmm_i32_8x8]`): which kernel this CPU got is what decides
+//! whether the int8 graph beats the f32 one (`models/edge/MODEL_CARD.md`, "Latency").
 //!
 //! ```text
 //! tract_latency --serve --inputs <inputs.npz> <name>=<model.onnx>...
@@ -45,10 +48,11 @@ struct Args {
     check: Option<PathBuf>,
     rtol: f32,
     profile: bool,
+    kernels: bool,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false };
+    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false };
     let mut it = std::env::args().skip(1);
     while let Some(s) = it.next() {
         match s.as_str() {
@@ -56,6 +60,10 @@ fn parse_args() -> Result<Args> {
             "--warmup" => a.warmup = it.next().context("--warmup: expected a count")?.parse()?,
             "--check" => a.check = Some(it.next().context("--check: expected an npz path")?.into()),
             "--profile" => a.profile = true,
+            "--kernels" => {
+                a.profile = true;
+                a.kernels = true;
+            }
             "--rtol" => a.rtol = it.next().context("--rtol: expected a number")?.parse()?,
             "-h" | "--help" => {
                 println!("usage: tract_latency <model.onnx>... [--runs N] [--warmup N] [--check npz] [--rtol R]");
@@ -125,13 +133,21 @@ fn percentile_ms(sorted_ms: &[f64], q: f64) -> f64 {
 }
 
 /// Per-op-kind time of the plan's nodes, summed over `runs` runs; printed as ms per run.
-fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize) -> Result<()> {
+fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize, kernels: bool) -> Result<()> {
     let mut by_op: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
     for _ in 0..runs {
         state.run_plan_with_eval(inputs.clone(), |ctx, op_state, node, input| {
             let t = Instant::now();
             let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
-            let e = by_op.entry(node.op().name().to_string()).or_default();
+            let mut key = node.op().name().to_string();
+            if kernels {
+                // OptMatMul's info names its kernel: "Mult: m:.. k:.. n:.. with [kernel]".
+                let info = node.op().info().unwrap_or_default();
+                if let Some(k) = info.iter().find_map(|l| l.split_once(" with [").map(|(_, k)| k.trim_end_matches(']').to_string())) {
+                    key = format!("{key} [{k}]");
+                }
+            }
+            let e = by_op.entry(key).or_default();
             e.0 += t.elapsed().as_secs_f64() * 1e3;
             e.1 += 1;
             r
@@ -141,7 +157,7 @@ fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize) -> 
     let mut rows: Vec<_> = by_op.into_iter().collect();
     rows.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
     for (op, (ms, n)) in rows.iter().take(15) {
-        println!("  {op:24} {:7.3} ms/run {:5.1} %  ({} nodes)", ms / runs as f64, 100.0 * ms / total, n / runs);
+        println!("  {op:36} {:7.3} ms/run {:5.1} %  ({} nodes)", ms / runs as f64, 100.0 * ms / total, n / runs);
     }
     Ok(())
 }
@@ -186,7 +202,7 @@ fn main() -> Result<()> {
         };
         ms.sort_by(f64::total_cmp);
         if a.profile {
-            profile(&mut state, &inputs, a.runs)?;
+            profile(&mut state, &inputs, a.runs, a.kernels)?;
         }
         let mut line = format!(
             "{}: load+optimise {:.0} ms, median {:.2} ms, p99 {:.2} ms, min {:.2} ms, cpu {:.2} ms/run ({} runs)",

@@ -104,6 +104,8 @@ pub struct RecordingSource {
     stats: SourceStats,
     layout: FrameLayout,
     last_seq: Option<u32>,
+    /// Recorded capture timestamp of the previous frame of this pass (for the rate).
+    last_ts_ns: Option<u64>,
     /// Loop the recording forever (for soak runs); otherwise End after the last frame.
     looping: bool,
 }
@@ -126,6 +128,7 @@ impl RecordingSource {
             stats: SourceStats::default(),
             layout,
             last_seq: None,
+            last_ts_ns: None,
             looping,
         })
     }
@@ -159,6 +162,7 @@ impl FrameSource for RecordingSource {
             self.next = 0;
             self.origin = None;
             self.last_seq = None;
+            self.last_ts_ns = None;
         }
         let index = self.next;
         self.next += 1;
@@ -184,7 +188,14 @@ impl FrameSource for RecordingSource {
             Some(prev) => meta.v4l2_sequence.wrapping_sub(prev).saturating_sub(1),
             None => 0,
         };
+        // The recorded stream's rate, as the camera source measures the driver's: recorded
+        // time and sequence numbers covered by consecutive frames of one pass.
+        if let (Some(prev_seq), Some(prev_ts)) = (self.last_seq, self.last_ts_ns) {
+            self.stats.seq_steps += u64::from(meta.v4l2_sequence.wrapping_sub(prev_seq));
+            self.stats.stream_ns += meta.ts_capture_ns.saturating_sub(prev_ts);
+        }
         self.last_seq = Some(meta.v4l2_sequence);
+        self.last_ts_ns = Some(meta.ts_capture_ns);
         self.stats.gaps += gap as u64;
         self.stats.frames += 1;
         f(Frame {

@@ -23,6 +23,57 @@ use tract_onnx::prelude::*;
 /// Length of the `params` output.
 pub const N_PARAMS: usize = 157;
 
+/// The two forms of a shipped graph (`models/edge/edge_f32.onnx`, `edge_int8.onnx`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GraphForm {
+    F32,
+    Int8,
+}
+
+/// Which form tract runs faster on this CPU, and why (measured per host in
+/// `models/edge/MODEL_CARD.md`, "Latency"):
+/// - aarch64: int8. tract's aarch64 int8 kernels use the dot-product instructions
+///   (SDOT: 4 MACs per lane per instruction, against 1 for f32 FMLA).
+/// - x86_64 with AVX-512 VNNI or AVX-VNNI: int8, on tract's VNNI kernels (within about
+///   10 % of f32 either way on the hosts measured, and the smaller graph).
+/// - other x86_64 (AVX2 only, e.g. AMD Zen 3): f32. tract's AVX2 int8 kernel
+///   (`avx2_mmm_i32_8x8`) ran the int8 graph at 189 ms against 11-15 ms for f32.
+pub fn preferred_form() -> (GraphForm, &'static str) {
+    #[cfg(target_arch = "aarch64")]
+    {
+        (GraphForm::Int8, "aarch64: int8 on tract's dot-product kernels")
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512vnni") {
+            (GraphForm::Int8, "x86_64 with AVX-512 VNNI: int8 on tract's VNNI kernels")
+        } else if std::arch::is_x86_feature_detected!("avxvnni") {
+            (GraphForm::Int8, "x86_64 with AVX-VNNI: int8 on tract's VNNI kernels")
+        } else {
+            (GraphForm::F32, "x86_64 without VNNI: tract's AVX2 int8 kernel is ~15x slower than its f32 one")
+        }
+    }
+    #[cfg(not(any(target_arch = "aarch64", target_arch = "x86_64")))]
+    {
+        (GraphForm::F32, "no int8 kernel measured on this architecture")
+    }
+}
+
+/// The graph to run by default from a shipped pair: the `preferred` form if its file is
+/// there, else the other one if that is there, else the preferred path (so that loading it
+/// names the missing file).
+pub fn pick_graph(f32_path: PathBuf, int8_path: PathBuf, preferred: GraphForm, exists: impl Fn(&Path) -> bool) -> PathBuf {
+    let (first, second) = match preferred {
+        GraphForm::Int8 => (int8_path, f32_path),
+        GraphForm::F32 => (f32_path, int8_path),
+    };
+    if exists(&first) || !exists(&second) {
+        first
+    } else {
+        second
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
     #[error("{path}: cannot load the model: {source:#}")]
@@ -190,4 +241,25 @@ impl Engine {
 
 fn flate2_writer(file: std::fs::File) -> flate2::write::GzEncoder<std::fs::File> {
     flate2::write::GzEncoder::new(file, flate2::Compression::default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pick_graph_prefers_the_form_and_falls_back_to_the_file_that_exists() {
+        let (f, i) = (PathBuf::from("m/edge_f32.onnx"), PathBuf::from("m/edge_int8.onnx"));
+        let pick = |form, have: &[&PathBuf]| {
+            let have: Vec<PathBuf> = have.iter().map(|p| (*p).clone()).collect();
+            pick_graph(f.clone(), i.clone(), form, |p| have.iter().any(|h| h == p))
+        };
+        assert_eq!(pick(GraphForm::Int8, &[&f, &i]), i);
+        assert_eq!(pick(GraphForm::F32, &[&f, &i]), f);
+        assert_eq!(pick(GraphForm::Int8, &[&f]), f);
+        assert_eq!(pick(GraphForm::F32, &[&i]), i);
+        // Neither there: the preferred path, so the load error names it.
+        assert_eq!(pick(GraphForm::Int8, &[]), i);
+        assert_eq!(pick(GraphForm::F32, &[]), f);
+    }
 }

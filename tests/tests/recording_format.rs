@@ -724,3 +724,35 @@ fn python_reader_reads_the_fixture() {
     }
     eprintln!("python_reader_reads_the_fixture: no Python with numpy found; skipped");
 }
+
+#[test]
+fn recording_source_counts_gaps_and_the_recorded_rate() {
+    use f2m_runtime::capture::{FrameSource, RecordingSource, SourceEvent};
+    // The fixture: sequence 10 + 2i (one frame lost before each), 33.33 ms apart.
+    let p = tmp("source-rate.f2mrec");
+    make(&p, 11, true);
+    for looping in [false, true] {
+        let mut src = RecordingSource::open(p.clone(), false, looping).unwrap();
+        let mut seqs = Vec::new();
+        for _ in 0..22 {
+            match src.next_frame(&mut |f| seqs.push((f.seq, f.gap))) {
+                SourceEvent::Frame => {}
+                SourceEvent::End => break,
+                ev => panic!("looping {looping}: {ev:?}"),
+            }
+        }
+        let passes = if looping { 2 } else { 1 };
+        assert_eq!(seqs.len(), 11 * passes);
+        let st = src.stats();
+        assert_eq!(st.frames, 11 * passes as u64);
+        // No gap across the loop's wrap: a new pass is a new stream.
+        assert_eq!(st.gaps, 10 * passes as u64, "{seqs:?}");
+        assert_eq!(st.corrupt, 0);
+        assert_eq!(st.seq_steps, 20 * passes as u64);
+        assert_eq!(st.stream_ns, 10 * passes as u64 * 33_333_333);
+        // The rate the daemon's summary prints: 60 sequence steps per second (30 frames
+        // recorded, one lost between each).
+        let driver_fps = st.seq_steps as f64 / (st.stream_ns as f64 * 1e-9);
+        assert!((driver_fps - 60.0).abs() < 1e-3, "{driver_fps}");
+    }
+}

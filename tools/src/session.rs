@@ -49,17 +49,29 @@ impl PipelineArgs {
     pub fn body(&self) -> PathBuf {
         self.body.clone().unwrap_or_else(default_body)
     }
-}
-
-/// The shipped model: the quantised edge graph, else its f32 form.
-pub fn default_model() -> PathBuf {
-    for m in ["models/edge/edge_int8.onnx", "models/edge/edge_f32.onnx"] {
-        let p = shipped(m);
-        if p.exists() {
-            return p;
+    /// Why the model is the one it is, when `--model` was not given.
+    pub fn model_note(&self) -> Option<String> {
+        match self.model {
+            Some(_) => None,
+            None => Some(format!(
+                "shipped default for this CPU ({}); --model picks another",
+                f2m_runtime::infer::preferred_form().1
+            )),
         }
     }
-    shipped("models/edge/edge_int8.onnx")
+}
+
+/// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
+/// runs faster on this CPU ([`f2m_runtime::infer::preferred_form`]), else the one that is
+/// there.
+pub fn default_model() -> PathBuf {
+    let (form, _) = f2m_runtime::infer::preferred_form();
+    f2m_runtime::infer::pick_graph(
+        shipped("models/edge/edge_f32.onnx"),
+        shipped("models/edge/edge_int8.onnx"),
+        form,
+        |p| p.exists(),
+    )
 }
 
 pub fn default_body() -> PathBuf {

@@ -337,6 +337,11 @@ fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayo
             r.tables_from,
             r.load_ms
         );
+        if m == &models[0] {
+            if let Some(note) = a.pipe.model_note() {
+                println!("  {note}");
+            }
+        }
         runs.push(Run::new(m.display().to_string(), built.pipeline, n)?);
     }
     Ok(runs)

@@ -100,6 +100,9 @@ pub fn run(a: Args) -> Result<()> {
         report.tables_from,
         report.load_ms
     );
+    if let Some(note) = a.pipe.model_note() {
+        println!("  {note}");
+    }
 
     let mut out = match &a.out {
         Some(p) => Some(std::io::BufWriter::new(
