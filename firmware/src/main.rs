@@ -425,7 +425,8 @@ fn run() -> Result<()> {
         latencies_us.last().copied().unwrap_or(0)
     );
     // One machine-readable line for tests (tests/vm/run): key=value, rates from the
-    // driver's timestamps of consecutive buffers.
+    // driver's timestamps of consecutive buffers (fps: buffers delivered, flagged ones
+    // included; driver_fps: sequence numbers, i.e. the rate the driver produced).
     let stream_s = src_stats.stream_ns as f64 * 1e-9;
     let per_s = |n: u64| if stream_s > 0.0 { n as f64 / stream_s } else { 0.0 };
     eprintln!(
@@ -435,7 +436,7 @@ fn run() -> Result<()> {
         src_stats.gaps,
         src_stats.reopens,
         st.stale_dropped,
-        per_s(src_stats.frames + src_stats.corrupt),
+        per_s(src_stats.intervals),
         per_s(src_stats.seq_steps),
     );
     Ok(())

@@ -28,9 +28,12 @@ pub struct SourceStats {
     pub corrupt: u64,
     pub reopens: u64,
     /// Capture-timestamp time covered by consecutive buffers of one stream (not across a
-    /// reopen), and the sequence numbers it advanced by: their ratio is the driver's rate.
+    /// reopen), the sequence numbers it advanced by, and the buffer-to-buffer intervals
+    /// it is made of: `seq_steps / stream_ns` is the driver's rate, `intervals / stream_ns`
+    /// the rate buffers arrived at.
     pub stream_ns: u64,
     pub seq_steps: u64,
+    pub intervals: u64,
 }
 
 /// One frame, borrowed from the source until the callback returns.
@@ -193,6 +196,7 @@ impl FrameSource for RecordingSource {
         if let (Some(prev_seq), Some(prev_ts)) = (self.last_seq, self.last_ts_ns) {
             self.stats.seq_steps += u64::from(meta.v4l2_sequence.wrapping_sub(prev_seq));
             self.stats.stream_ns += meta.ts_capture_ns.saturating_sub(prev_ts);
+            self.stats.intervals += 1;
         }
         self.last_seq = Some(meta.v4l2_sequence);
         self.last_ts_ns = Some(meta.ts_capture_ns);
@@ -396,6 +400,7 @@ impl FrameSource for V4lSource {
                 let steps = meta.sequence.wrapping_sub(prev);
                 self.stats.seq_steps += u64::from(steps);
                 self.stats.stream_ns += ts_capture_ns.saturating_sub(self.last_ts_ns);
+                self.stats.intervals += 1;
                 steps.saturating_sub(1)
             }
             None => 0,

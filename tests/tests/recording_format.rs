@@ -750,9 +750,12 @@ fn recording_source_counts_gaps_and_the_recorded_rate() {
         assert_eq!(st.corrupt, 0);
         assert_eq!(st.seq_steps, 20 * passes as u64);
         assert_eq!(st.stream_ns, 10 * passes as u64 * 33_333_333);
+        assert_eq!(st.intervals, 10 * passes as u64);
         // The rate the daemon's summary prints: 60 sequence steps per second (30 frames
         // recorded, one lost between each).
         let driver_fps = st.seq_steps as f64 / (st.stream_ns as f64 * 1e-9);
         assert!((driver_fps - 60.0).abs() < 1e-3, "{driver_fps}");
+        let fps = st.intervals as f64 / (st.stream_ns as f64 * 1e-9);
+        assert!((fps - 30.0).abs() < 1e-3, "{fps}");
     }
 }
