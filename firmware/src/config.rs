@@ -98,6 +98,8 @@ pub struct Config {
     pub source: SourceSpec,
     pub link: LinkSpec,
     pub model: PathBuf,
+    /// Why `model` is the one it is when neither the CLI nor the file named it.
+    pub model_note: Option<&'static str>,
     pub calib: PathBuf,
     pub body: BodySpec,
     pub tables: TablesSpec,
@@ -168,6 +170,10 @@ impl Partial {
         Ok(Config {
             source,
             link,
+            model_note: match (&cli.model, &f.model) {
+                (None, None) => Some(f2m_runtime::infer::preferred_form().1),
+                _ => None,
+            },
             model: cli.model.clone().or(f.model).unwrap_or_else(default_model),
             calib: cli.calib.clone().or(f.calib).unwrap_or_else(|| PathBuf::from("calib/default.toml")),
             body: match (&cli.body, &f.body) {
