@@ -32,42 +32,32 @@ fn main() {
         unsafe {
             // Dirty the upper halves of ymm0 first, as the kernel's accumulators are.
             asm!("vpcmpeqd ymm0, ymm0, ymm0", out("ymm0") _);
+            // The kernel's inner-loop shape, with the A-panel load given: `movq` or `vmovq`.
+            macro_rules! inner_loop {
+                ($load:literal) => {
+                    asm!(
+                        "2:",
+                        concat!($load, " xmm8, qword ptr [{a}]"),
+                        "vpmovsxbw ymm8, xmm8",
+                        "vpbroadcastb ymm9, byte ptr [{b}]",
+                        "vpmovsxbw ymm9, xmm9",
+                        "vpmullw ymm9, ymm9, ymm8",
+                        "vpmovsxwd ymm9, xmm9",
+                        "vpaddd ymm0, ymm0, ymm9",
+                        "dec {n}",
+                        "jnz 2b",
+                        a = in(reg) a.as_ptr(),
+                        b = in(reg) b.as_ptr(),
+                        n = inout(reg) iters => _,
+                        out("ymm0") _, out("ymm8") _, out("ymm9") _,
+                        options(nostack, readonly),
+                    )
+                };
+            }
             if legacy {
-                asm!(
-                    "2:",
-                    "movq xmm8, qword ptr [{a}]",
-                    "vpmovsxbw ymm8, xmm8",
-                    "vpbroadcastb ymm9, byte ptr [{b}]",
-                    "vpmovsxbw ymm9, xmm9",
-                    "vpmullw ymm9, ymm9, ymm8",
-                    "vpmovsxwd ymm9, xmm9",
-                    "vpaddd ymm0, ymm0, ymm9",
-                    "dec {n}",
-                    "jnz 2b",
-                    a = in(reg) a.as_ptr(),
-                    b = in(reg) b.as_ptr(),
-                    n = inout(reg) iters => _,
-                    out("ymm0") _, out("ymm8") _, out("ymm9") _,
-                    options(nostack, readonly),
-                );
+                inner_loop!("movq");
             } else {
-                asm!(
-                    "2:",
-                    "vmovq xmm8, qword ptr [{a}]",
-                    "vpmovsxbw ymm8, xmm8",
-                    "vpbroadcastb ymm9, byte ptr [{b}]",
-                    "vpmovsxbw ymm9, xmm9",
-                    "vpmullw ymm9, ymm9, ymm8",
-                    "vpmovsxwd ymm9, xmm9",
-                    "vpaddd ymm0, ymm0, ymm9",
-                    "dec {n}",
-                    "jnz 2b",
-                    a = in(reg) a.as_ptr(),
-                    b = in(reg) b.as_ptr(),
-                    n = inout(reg) iters => _,
-                    out("ymm0") _, out("ymm8") _, out("ymm9") _,
-                    options(nostack, readonly),
-                );
+                inner_loop!("vmovq");
             }
             asm!("vzeroupper", clobber_abi("C"));
         }
