@@ -99,7 +99,7 @@ pub struct Config {
     pub link: LinkSpec,
     pub model: PathBuf,
     /// Why `model` is the one it is when neither the CLI nor the file named it.
-    pub model_note: Option<&'static str>,
+    pub model_note: Option<String>,
     pub calib: PathBuf,
     pub body: BodySpec,
     pub tables: TablesSpec,
@@ -111,14 +111,12 @@ pub struct Config {
 }
 
 /// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
-/// runs faster on this CPU ([`f2m_runtime::infer::preferred_form`]: int8 on aarch64), else
-/// the one that is there.
-fn default_model() -> PathBuf {
-    let (form, _) = f2m_runtime::infer::preferred_form();
-    f2m_runtime::infer::pick_graph(
+/// runs faster on this CPU ([`f2m_runtime::infer::default_graph`]: int8 on aarch64), else
+/// the one that is there; and why.
+fn default_model() -> (PathBuf, String) {
+    f2m_runtime::infer::default_graph(
         PathBuf::from("models/edge/edge_f32.onnx"),
         PathBuf::from("models/edge/edge_int8.onnx"),
-        form,
         |p| p.exists(),
     )
 }
@@ -167,14 +165,18 @@ impl Partial {
         if camera.fps == 0 || camera.buffers < 2 {
             bail!("{name}: camera.fps must be > 0 and camera.buffers >= 2");
         }
+        let (model, model_note) = match cli.model.clone().or(f.model) {
+            Some(m) => (m, None),
+            None => {
+                let (m, note) = default_model();
+                (m, Some(note))
+            }
+        };
         Ok(Config {
             source,
             link,
-            model_note: match (&cli.model, &f.model) {
-                (None, None) => Some(f2m_runtime::infer::preferred_form().1),
-                _ => None,
-            },
-            model: cli.model.clone().or(f.model).unwrap_or_else(default_model),
+            model,
+            model_note,
             calib: cli.calib.clone().or(f.calib).unwrap_or_else(|| PathBuf::from("calib/default.toml")),
             body: match (&cli.body, &f.body) {
                 (Some(b), _) => b.clone(),

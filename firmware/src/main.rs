@@ -212,7 +212,7 @@ fn run() -> Result<()> {
         report.tables_from,
         report.load_ms
     );
-    if let Some(note) = cfg.model_note {
+    if let Some(note) = &cfg.model_note {
         eprintln!("fish2meshd: shipped default graph for this CPU ({note}); --model or `model` in the config picks another");
     }
     let mut link = Link::open(&cfg.link).map_err(anyhow::Error::msg).context("opening the link")?;

@@ -74,6 +74,24 @@ pub fn pick_graph(f32_path: PathBuf, int8_path: PathBuf, preferred: GraphForm, e
     }
 }
 
+/// The default of the tools and the daemon: of a shipped pair, the graph
+/// [`preferred_form`] picks through [`pick_graph`], and a line saying why (including when
+/// only the other form is there).
+pub fn default_graph(f32_path: PathBuf, int8_path: PathBuf, exists: impl Fn(&Path) -> bool) -> (PathBuf, String) {
+    let (form, why) = preferred_form();
+    let preferred = match form {
+        GraphForm::F32 => f32_path.clone(),
+        GraphForm::Int8 => int8_path.clone(),
+    };
+    let path = pick_graph(f32_path, int8_path, form, exists);
+    let note = if path == preferred {
+        why.to_string()
+    } else {
+        format!("{why}; but only {} is there", path.display())
+    };
+    (path, note)
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
     #[error("{path}: cannot load the model: {source:#}")]

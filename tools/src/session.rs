@@ -53,23 +53,22 @@ impl PipelineArgs {
     pub fn model_note(&self) -> Option<String> {
         match self.model {
             Some(_) => None,
-            None => Some(format!(
-                "shipped default for this CPU ({}); --model picks another",
-                f2m_runtime::infer::preferred_form().1
-            )),
+            None => Some(format!("shipped default for this CPU ({}); --model picks another", default_model_and_note().1)),
         }
     }
 }
 
 /// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
-/// runs faster on this CPU ([`f2m_runtime::infer::preferred_form`]), else the one that is
+/// runs faster on this CPU ([`f2m_runtime::infer::default_graph`]), else the one that is
 /// there.
 pub fn default_model() -> PathBuf {
-    let (form, _) = f2m_runtime::infer::preferred_form();
-    f2m_runtime::infer::pick_graph(
+    default_model_and_note().0
+}
+
+fn default_model_and_note() -> (PathBuf, String) {
+    f2m_runtime::infer::default_graph(
         shipped("models/edge/edge_f32.onnx"),
         shipped("models/edge/edge_int8.onnx"),
-        form,
         |p| p.exists(),
     )
 }
