@@ -20,7 +20,7 @@ import onnx
 import torch
 from onnx import numpy_helper
 
-from .model import VARIANTS, Config, Fish2Mesh, config_with
+from .model import VARIANTS, Config, Fish2Mesh, config_with, set_fused
 
 OPSET = 17
 
@@ -46,8 +46,10 @@ def export_onnx(model: Fish2Mesh, path: str, extra_meta: dict[str, str] | None =
     image = torch.zeros(1, 3, h, w)
     epe = model.epe_tensor().detach()
     buf = io.BytesIO()
+    set_fused(model, False)  # the explicit attention form (what tract optimises)
+    outputs = ["params", "joints_aux"] if model.export_aux and model.head_joints is not None else ["params"]
     with torch.no_grad():
-        torch.onnx.export(model, (image, epe), buf, input_names=["image", "epe"], output_names=["params"],
+        torch.onnx.export(model, (image, epe), buf, input_names=["image", "epe"], output_names=outputs,
                           opset_version=OPSET, dynamo=False, do_constant_folding=True)
     m = onnx.load_from_string(buf.getvalue())
     if model.epe_table is not None:
@@ -104,9 +106,12 @@ def check_ort(model: Fish2Mesh, path: str, seed: int = 0, npz_out: str | None = 
     g = torch.Generator().manual_seed(seed)
     image = torch.randn(1, 3, *cfg.input_hw, generator=g)
     model = model.eval().float()
+    set_fused(model, False)
     with torch.no_grad():
         epe = model.epe_tensor().detach()
-        ref = model(image, epe).numpy()
+        ref = model(image, epe)
+        ref = ref[0] if isinstance(ref, tuple) else ref
+        ref = ref.numpy()
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
     # Basic level: no DequantizeLinear+MatMul fusion into int8 kernels, so a graph with

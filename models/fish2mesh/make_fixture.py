@@ -23,7 +23,7 @@ import torch
 from onnx import helper, numpy_helper
 
 from .export import check_ort, export_onnx
-from .model import VARIANTS, Fish2Mesh
+from .model import VARIANTS, Fish2Mesh, config_with
 
 MIN_ELEMS = 1024
 
@@ -66,7 +66,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
-    model = Fish2Mesh(VARIANTS[a.variant]).eval()
+    # Without the auxiliary heads: the fixture's graph and bytes stay those of the one output
+    # `params` contract the runtime tests were written against.
+    model = Fish2Mesh(config_with(VARIANTS[a.variant], aux_joints=False, aux_heatmap_stage=-1)).eval()
     # Random weights give a near-constant output; spread the heads so tests see structure.
     with torch.no_grad():
         for head in (model.head_orient, model.head_pose, model.head_betas, model.head_cam):

@@ -51,6 +51,15 @@ class Config:
     # where in the view the features are (a global mean alone learned far slower here).
     head_grid: int = 0
     head_cell_dim: int = 32
+    # Auxiliary heads (training signal; `aux_joints` is also exported as the graph's second
+    # output `joints_aux`, which the runtime turns into a confidence, PROTOCOL.md):
+    # * aux_joints: the 24 joints relative to the pelvis, camera axes, metres, regressed
+    #   directly from the head features;
+    # * aux_heatmap_stage: the stage whose token grid gets 24 per-joint heatmaps, read out
+    #   by a soft-argmax as equirect (u, v) in [0, 1] (-1: none). Training only: dropped at
+    #   export.
+    aux_joints: bool = False
+    aux_heatmap_stage: int = -1
 
     @property
     def tokens_hw(self) -> tuple[int, int]:
@@ -66,7 +75,8 @@ def _edge(**kw) -> Config:
     # Chosen by tract latency on this machine (docs/model.md): 128x128, patch 4, C 32,
     # three stages (2, 2, 6) at 32x32 / 16x16 / 8x8 tokens, window 4 (divides every stage).
     base = dict(variant="edge", input_hw=(128, 128), patch=4, dim=32, depths=(2, 2, 6),
-                heads=(1, 2, 4), window=4, drop_path=0.05, epe="sphere", epe_bins=16, head_grid=4)
+                heads=(1, 2, 4), window=4, drop_path=0.05, epe="sphere", epe_bins=16, head_grid=4,
+                aux_joints=True, aux_heatmap_stage=1)
     base.update(kw)
     return Config(**base)
 
@@ -111,7 +121,14 @@ def shifted_window_mask(h: int, w: int, ws: int, shift: int) -> torch.Tensor:
 
 
 class WindowAttention(nn.Module):
-    """(S)W-MSA without the relative position bias (paper eq. 7)."""
+    """(S)W-MSA without the relative position bias (paper eq. 7).
+
+    `fused = True` (the training default, `set_fused`) computes the same attention with
+    `F.scaled_dot_product_attention`, one fused kernel instead of matmul, add, softmax,
+    matmul; the exported graph keeps the explicit form, which tract optimises (same
+    weights, equal outputs to float rounding: `tests/test_model.py`)."""
+
+    fused = False
 
     def __init__(self, dim: int, heads: int):
         super().__init__()
@@ -124,6 +141,16 @@ class WindowAttention(nn.Module):
         b, n, c = x.shape
         qkv = self.qkv(x).reshape(b, n, 3, self.heads, c // self.heads).permute(2, 0, 3, 1, 4)
         q, k, v = qkv[0], qkv[1], qkv[2]
+        if self.fused:
+            if mask is not None:  # [b, heads, n, n] as [B, nW * heads, n, n] + broadcast mask
+                nw = mask.shape[0]
+                q, k, v = (t.reshape(b // nw, nw * self.heads, n, c // self.heads) for t in (q, k, v))
+                m = mask.reshape(1, nw * self.heads, n, n).to(q.dtype)
+                y = F.scaled_dot_product_attention(q, k, v, attn_mask=m, scale=self.scale)
+                y = y.reshape(b, self.heads, n, c // self.heads)
+            else:
+                y = F.scaled_dot_product_attention(q, k, v, scale=self.scale)
+            return self.proj(y.transpose(1, 2).reshape(b, n, c))
         attn = (q * self.scale) @ k.transpose(-2, -1)
         if mask is not None:  # [nW, heads, N, N], pre-expanded: a same-shape Add in tract
             nw = mask.shape[0]
@@ -243,6 +270,21 @@ class Fish2Mesh(nn.Module):
         self.head_pose = nn.Linear(hid, (N_JOINTS - 1) * 6)
         self.head_betas = nn.Linear(hid, N_BETAS)
         self.head_cam = nn.Linear(hid, 3)
+        self.head_joints = nn.Linear(hid, N_JOINTS * 3) if cfg.aux_joints else None
+        if cfg.aux_heatmap_stage >= 0:
+            hs = cfg.aux_heatmap_stage
+            if hs >= len(cfg.depths):
+                raise ValueError(f"aux_heatmap_stage {hs}: the model has {len(cfg.depths)} stages")
+            sh, sw = th >> hs, tw >> hs
+            self.heat = nn.Linear(c << hs, N_JOINTS)
+            # token centres of that stage as equirect (u, v) in [0, 1]
+            gv, gu = torch.meshgrid((torch.arange(sh) + 0.5) / sh, (torch.arange(sw) + 0.5) / sw, indexing="ij")
+            self.register_buffer("heat_uv", torch.stack([gu.reshape(-1), gv.reshape(-1)], -1), persistent=False)
+        else:
+            self.heat = None
+        # What forward returns: `params` only, or (`params`, `joints_aux`) for export with
+        # the confidence output; training uses `forward_train`.
+        self.export_aux = cfg.aux_joints
         self._init()
 
     def _init(self):
@@ -256,16 +298,19 @@ class Fish2Mesh(nn.Module):
                 nn.init.zeros_(m.bias)
         ident6 = torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
         with torch.no_grad():
-            for head in (self.head_orient, self.head_pose, self.head_betas, self.head_cam):
-                head.weight.mul_(0.1)
+            for head in (self.head_orient, self.head_pose, self.head_betas, self.head_cam, self.head_joints):
+                if head is not None:
+                    head.weight.mul_(0.1)
             self.head_orient.bias.copy_(ident6)
             self.head_pose.bias.copy_(ident6.repeat(N_JOINTS - 1))
 
-    def set_mean_params(self, orient6: torch.Tensor, cam_t_m: torch.Tensor):
+    def set_mean_params(self, orient6: torch.Tensor, cam_t_m: torch.Tensor, joints_rel_m: torch.Tensor | None = None):
         """HMR-style mean-parameter initialisation of the head biases from the training set."""
         with torch.no_grad():
             self.head_orient.bias.copy_(orient6)
             self.head_cam.bias.copy_(cam_t_m)
+            if joints_rel_m is not None and self.head_joints is not None:
+                self.head_joints.bias.copy_(joints_rel_m.reshape(-1))
 
     def epe_tensor(self) -> torch.Tensor:
         """`POS[index]` as `[1, T, C]` (zeros for `none`): what the runtime feeds as `epe`."""
@@ -274,10 +319,24 @@ class Fish2Mesh(nn.Module):
         return self.epe_table[self.epe_idx].unsqueeze(0)
 
     def forward(self, image, epe):
+        out = self.forward_train(image, epe, heat=False)
+        if self.export_aux and self.head_joints is not None:
+            return out["params"], out["joints_aux"]
+        return out["params"]
+
+    def forward_train(self, image, epe, heat: bool = True) -> dict[str, torch.Tensor]:
+        """`params` [B,157]; `joints_aux` [B,24,3] (pelvis-relative, metres) when the
+        model has that head; `heat_uv` [B,24,2] (soft-argmax equirect u, v in [0, 1])
+        when asked and the model has the heatmap head."""
+        res: dict[str, torch.Tensor] = {}
         x = self.patch_embed(image).flatten(2).transpose(1, 2)  # [B, T, C]
         x = self.embed_norm(x) + epe
         for i, stage in enumerate(self.stages):
             x = stage(x)
+            if heat and self.heat is not None and i == self.cfg.aux_heatmap_stage:
+                logits = self.heat(x).float()  # [B, L, 24]
+                prob = logits.softmax(dim=1)
+                res["heat_uv"] = torch.einsum("blj,lk->bjk", prob, self.heat_uv)
             if i < len(self.merges):
                 x = self.merges[i](x)
         x = self.norm(x)
@@ -288,7 +347,17 @@ class Fish2Mesh(nn.Module):
             (h, w), b, c = self.final_hw, x.shape[0], x.shape[2]
             x = x.view(b, g, h // g, g, w // g, c).mean(dim=(2, 4))  # [B, g, g, C]
             f = self.trunk(self.cell(x).reshape(b, -1))
-        return torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)
+        res["params"] = torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)
+        if self.head_joints is not None:
+            res["joints_aux"] = self.head_joints(f).view(-1, N_JOINTS, 3)
+        return res
+
+
+def set_fused(model: nn.Module, on: bool) -> None:
+    """Fused (training) or explicit (export) attention, same weights."""
+    for m in model.modules():
+        if isinstance(m, WindowAttention):
+            m.fused = on
 
 
 def build(variant: str, **overrides) -> Fish2Mesh:

@@ -1,0 +1,139 @@
+"""Model, loss, training and export checks (pytest; run from the workspace root:
+`.venv/bin/python -m pytest models/fish2mesh/tests`)."""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from models.fish2mesh import train as T
+from models.fish2mesh.epe import epe_index, token_rays_in_cam
+from models.fish2mesh.model import N_PARAMS, VARIANTS, Fish2Mesh, build, config_with, set_fused
+
+HERE = os.path.dirname(__file__)
+GOLDEN = os.path.join(HERE, "..", "golden")
+
+
+def test_edge_shapes_and_aux_outputs():
+    m = build("edge").eval()
+    x = torch.randn(2, 3, *m.cfg.input_hw)
+    e = m.epe_tensor().expand(2, -1, -1)
+    out = m.forward_train(x, e)
+    assert out["params"].shape == (2, N_PARAMS)
+    assert out["joints_aux"].shape == (2, 24, 3)
+    assert out["heat_uv"].shape == (2, 24, 2)
+    u = out["heat_uv"]
+    assert float(u.min()) >= 0.0 and float(u.max()) <= 1.0
+    params, joints_aux = m(x, e)  # the export form: two outputs, no heatmap
+    torch.testing.assert_close(params, out["params"])
+
+
+def test_fused_attention_equals_explicit():
+    torch.manual_seed(1)
+    m = build("edge").eval()
+    x = torch.randn(3, 3, *m.cfg.input_hw)
+    e = m.epe_tensor().expand(3, -1, -1)
+    set_fused(m, False)
+    a = m.forward_train(x, e)
+    set_fused(m, True)
+    b = m.forward_train(x, e)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("variant,golden", [("edge", "epe_index_edge.npy"), ("paper", "epe_index_paper.npy")])
+def test_epe_index_matches_golden(variant, golden):
+    cfg = VARIANTS[variant]
+    got = epe_index(cfg.input_hw, cfg.patch, cfg.fov_deg, cfg.epe_bins)
+    want = np.load(os.path.join(GOLDEN, golden))
+    np.testing.assert_array_equal(got, want)
+
+
+def test_equirect_uv_inverts_the_token_rays():
+    cfg = VARIANTS["edge"]
+    rays = token_rays_in_cam(cfg.input_hw, cfg.patch, cfg.fov_deg)
+    uv, inside = T.equirect_uv((rays * 1.5)[None].astype(np.float32), cfg.fov_deg)
+    th, tw = cfg.tokens_hw
+    gv, gu = np.meshgrid((np.arange(th) + 0.5) / th, (np.arange(tw) + 0.5) / tw, indexing="ij")
+    np.testing.assert_allclose(uv[0, :, 0], gu.reshape(-1), atol=1e-5)
+    np.testing.assert_allclose(uv[0, :, 1], gv.reshape(-1), atol=1e-5)
+    assert inside.all()
+    behind, inside_b = T.equirect_uv(np.array([[[0.0, 0.0, -1.0]]], np.float32), cfg.fov_deg)
+    assert not inside_b.any()
+
+
+def test_schedule_warms_up_then_holds_then_cools_down():
+    assert T.lr_at(0, 1.0, 10) == pytest.approx(0.1)
+    assert T.lr_at(10, 1.0, 10) == 1.0
+    assert T.lr_at(10**6, 1.0, 10) == 1.0  # no guessed end
+    assert T.lr_at(150, 1.0, 10, decay_at=100, decay_steps=100) == pytest.approx(1.0 - 0.95 * 0.5)
+    assert T.lr_at(10**6, 1.0, 10, decay_at=100, decay_steps=100) == pytest.approx(0.05)
+
+
+def _write_split(root: str, name: str, n: int, seed: int, hw=(128, 128)):
+    """A tiny split of the cached-data layout (images.npy, labels.npz, meta.json)."""
+    rng = np.random.default_rng(seed)
+    d = os.path.join(root, name)
+    os.makedirs(d)
+    np.save(os.path.join(d, "images.npy"), rng.integers(0, 255, (n, *hw, 3), dtype=np.uint8))
+    j = rng.normal(0, 0.3, (n, 24, 3)).astype(np.float32) + np.array([0, 0.8, 0.4], np.float32)
+    np.savez(os.path.join(d, "labels.npz"), rotmats=np.tile(np.eye(3, dtype=np.float32), (n, 24, 1, 1)),
+             betas=np.zeros((n, 10), np.float32), cam_t_m=j[:, 0].copy(), joints_in_cam_m=j,
+             joints_2d_px=rng.uniform(0, 256, (n, 24, 2)).astype(np.float32),
+             in_image=np.full(n, (1 << 24) - 1, np.uint32), visible=np.full(n, (1 << 24) - 1, np.uint32),
+             subject_id=np.arange(n) // 4, lens=np.tile(np.array([77, 77, 128, 128, 0, 0, 0, 0], np.float32), (n, 1)),
+             fisheye_wh=np.tile(np.array([256, 256], np.float32), (n, 1)))
+    json.dump({"n": n, "input_hw": list(hw), "fov_deg": [180.0, 180.0]}, open(os.path.join(d, "meta.json"), "w"))
+
+
+def test_training_runs_checkpoints_and_resumes(tmp_path):
+    data = str(tmp_path / "data")
+    _write_split(data, "shard_000", 24, 0)
+    _write_split(data, "shard_001", 24, 1)
+    _write_split(data, "val", 16, 2)
+    out = str(tmp_path / "run")
+    args = ["--data", data, "--train-splits", "shard_*", "--out", out, "--batch", "8", "--threads", "1",
+            "--ckpt-every", "2", "--val-every", "5", "--val-n", "16", "--train-eval-n", "8", "--warmup", "2"]
+    assert T.main(args + ["--steps", "5"]) == 0
+    ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
+    assert ck["step"] == 5 and ck["images"] == 40
+    assert ck["shards"] == ["shard_000", "shard_001"]
+    rows = [json.loads(l) for l in open(os.path.join(out, "log.jsonl"))]
+    tr = [r for r in rows if r["kind"] == "train"]
+    assert all(np.isfinite(r["loss"]) for r in tr)
+    assert [r for r in rows if r["kind"] == "val"][0]["n"] == 16
+    assert T.main(args + ["--steps", "7"]) == 0  # resumes at 5, stops at 7
+    ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
+    assert ck["step"] == 7 and ck["images"] == 56
+
+
+def test_export_matches_onnxruntime_with_both_outputs(tmp_path):
+    onnx = pytest.importorskip("onnx")
+    ort = pytest.importorskip("onnxruntime")
+    from models.fish2mesh.export import export_onnx
+
+    torch.manual_seed(0)
+    m = build("edge").eval()
+    path = str(tmp_path / "m.onnx")
+    export_onnx(m, path)
+    g = onnx.load(path)
+    assert [o.name for o in g.graph.output] == ["params", "joints_aux"]
+    assert {p.key: p.value for p in g.metadata_props}["fish2mesh.variant"] == "edge"
+    x = torch.randn(1, 3, *m.cfg.input_hw)
+    e = m.epe_tensor().detach()
+    with torch.no_grad():
+        ref_p, ref_j = m(x, e)
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    p, j = sess.run(["params", "joints_aux"], {"image": x.numpy(), "epe": e.numpy()})
+    np.testing.assert_allclose(p, ref_p.numpy(), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(j, ref_j.numpy(), rtol=1e-4, atol=1e-5)
+
+
+def test_bf16_detection_follows_the_cpu_flags(monkeypatch):
+    monkeypatch.setattr(T, "cpu_flags", lambda: {"avx2", "fma"})
+    assert not T.native_bf16("cpu")
+    monkeypatch.setattr(T, "cpu_flags", lambda: {"avx512f", "avx512_bf16"})
+    assert T.native_bf16("cpu")
