@@ -46,9 +46,8 @@ def main(argv=None):
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
-    tr = Split(a.data, a.train_splits, limit=1)  # labels only (images not needed)
-    te = Split(a.data, a.split, limit=1)
-    # Split(limit=1) keeps all labels; only n and the images are cut.
+    tr = Split(a.data, a.train_splits, in_ram=False)  # labels; images stay mapped, unread
+    te = Split(a.data, a.split, in_ram=False)
     dec = JointDecoder(load_body_npz(a.body))
     n = len(te.betas)
     mean_rot = project_so3(tr.rotmats.astype(np.float64).mean(0))  # [24,3,3]

@@ -115,6 +115,7 @@ class Split:
         lab = {k: np.concatenate([l[k] for l in labs]) for k in ("rotmats", "betas", "cam_t_m", "joints_in_cam_m",
                                                                  "lens", "fisheye_wh", "joints_2d_px", "in_image")}
         self.subject_id = np.concatenate([l["subject_id"] for l in labs]) if all("subject_id" in l for l in labs) else None
+        self.activity = np.concatenate([l["activity"] for l in labs]) if all("activity" in l for l in labs) else None
         n_all = len(lab["betas"])
         n = n_all if limit is None else min(limit, n_all)
         self.n = n
@@ -507,7 +508,10 @@ def main(argv=None):
     try:
         while step < a.steps and not stop["now"]:
             if a.reload_every and step % a.reload_every == 0 and step > state["step"]:
-                train = load_train(a, rank)
+                try:
+                    train = load_train(a, rank)
+                except (OSError, ValueError) as e:  # a shard removed or half-written: keep the old pool
+                    print(f"step {step}: keeping the current shards ({e})", flush=True)
             # Each step draws a fresh random batch (data position = the RNG state; with a
             # pool of shards no frame is seen more than a few times).
             idx = np.sort(np.random.default_rng([a.seed, step]).choice(train.n, a.batch, replace=False))
@@ -541,6 +545,8 @@ def main(argv=None):
                 bar.set_postfix(pa=f"{row['pa_mpjpe_mm']:.0f}", img_s=f"{row['images_per_s']:.1f}")
             if step % a.ckpt_every == 0:
                 checkpoint()
+                if log:
+                    log.flush()
             if step % a.val_every == 0 and rank == 0:
                 ev = Fish2Mesh(cfg)
                 ev.load_state_dict(ema.shadow)
