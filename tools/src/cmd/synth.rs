@@ -10,10 +10,13 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use f2m_runtime::lens::{file::parse_toml, Calibration, Lens};
+use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::recording::{
-    FrameLayout, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions,
+    FrameLayout, GroundTruth, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions,
 };
+use f2m_runtime::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper};
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
+use f2m_runtime::table::TableFile;
 
 use crate::draw;
 use crate::synth::appearance::Split;
@@ -21,6 +24,7 @@ use crate::synth::camera::default_calibration_toml;
 use crate::synth::camera::OutFormat;
 use crate::synth::generator::{Config, Generator};
 use crate::synth::pose::Activity;
+use crate::synth::tensors::TensorWriter;
 
 /// Version of the generator's output for a given set of arguments; bumped whenever the
 /// same arguments would produce different bytes.
@@ -28,9 +32,23 @@ pub const SYNTH_VERSION: u32 = 1;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// The recording to write (`.f2mrec`).
-    #[arg(long)]
-    pub out: PathBuf,
+    /// The recording to write (`.f2mrec`); optional when `--train-tensors` is given.
+    #[arg(long, required_unless_present = "train_tensors")]
+    pub out: Option<PathBuf>,
+    /// Also (or instead) write the model's training tensors to this directory:
+    /// `images.npy`, `labels.npz`, `meta.json` as `models/fish2mesh/data.py` writes them,
+    /// each frame remapped to the equirect input by the runtime's remap.
+    #[arg(long, requires = "remap_source")]
+    pub train_tensors: Option<PathBuf>,
+    /// With `--train-tensors`: a directory holding `remap.f2mt` built for this lens by
+    /// `f2m tables` (the equirect size and field of view come from the table).
+    #[arg(long, group = "remap_source")]
+    pub tables: Option<PathBuf>,
+    /// With `--train-tensors`: a Fish2Mesh ONNX model whose `fish2mesh.input_hw` and
+    /// `fish2mesh.fov_deg` give the equirect geometry (the table is built as `f2m tables`
+    /// builds it).
+    #[arg(long, group = "remap_source")]
+    pub model: Option<PathBuf>,
     /// Number of frames.
     #[arg(long, default_value_t = 300)]
     pub frames: u32,
@@ -169,6 +187,150 @@ fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
     Ok((calib, text))
 }
 
+/// The equirect remap of the training tensors: the runtime's [`Remapper`] bound to the
+/// synthesised frames' layout, from a table file of `f2m tables` or built from a model's
+/// geometry with the same code `f2m tables` runs.
+fn remapper(
+    a: &Args,
+    calib: &Calibration,
+    layout: FrameLayout,
+) -> anyhow::Result<(Remapper<Vec<RemapEntry>>, EquirectSpec, String)> {
+    let (table, spec, what) = if let Some(dir) = &a.tables {
+        let path = dir.join("remap.f2mt");
+        let file = TableFile::open(&path).with_context(|| {
+            format!("--tables: reading {} (build it with `f2m tables --calib <lens> --model <onnx> --out {}`)", path.display(), dir.display())
+        })?;
+        let t = file.table();
+        let h = t.header();
+        if h.calibration != calib.fingerprint() {
+            bail!(
+                "{}: field `calibration`: expected {:#018x} (the fingerprint of the lens synth renders with), found {:#018x}; build the tables for this lens with `f2m tables --calib <the --lens file>`",
+                path.display(),
+                calib.fingerprint(),
+                h.calibration
+            );
+        }
+        let view = RemapTable::from_table(&t).with_context(|| format!("{}: not a usable remap table", path.display()))?;
+        let (ow, oh) = view.out_size();
+        let (sw, sh) = view.src_size();
+        let table = RemapTable::new(sw, sh, ow, oh, view.entries().to_vec())
+            .with_context(|| format!("{}: copying the remap table", path.display()))?;
+        let spec = EquirectSpec {
+            width_px: ow,
+            height_px: oh,
+            fov_h_deg: f64::from(h.params[2]) / 1000.0,
+            fov_v_deg: f64::from(h.params[3]) / 1000.0,
+        };
+        (table, spec, format!("runtime Remapper, table {}", path.display()))
+    } else if let Some(model) = &a.model {
+        let meta = ModelMeta::from_onnx(model)
+            .with_context(|| format!("--model: reading the model {}", model.display()))?;
+        let spec = meta.equirect_spec();
+        let table = RemapTable::build(calib, &spec).context("building the remap table")?;
+        (table, spec, format!("runtime Remapper, table built for {} (f2m tables' code)", model.display()))
+    } else {
+        bail!("--train-tensors: expected --tables DIR or --model ONNX for the equirect geometry");
+    };
+    let remapper = Remapper::new(table, layout).context("binding the remap table to the synthesised frames")?;
+    Ok((remapper, spec, what))
+}
+
+/// The training-tensor output: the remapper, its output buffer and the writer.
+struct TensorOut {
+    remapper: Remapper<Vec<RemapEntry>>,
+    spec: EquirectSpec,
+    remap_what: String,
+    equirect: Vec<u8>,
+    writer: TensorWriter,
+    subjects: Vec<u32>,
+}
+
+impl TensorOut {
+    fn push(&mut self, payload: &[u8], gt: &GroundTruth) -> anyhow::Result<()> {
+        self.remapper
+            .remap_rgb8(payload, &mut self.equirect)
+            .context("remapping a synthesised frame")?;
+        self.writer.push(&self.equirect, gt)?;
+        if self.subjects.last() != Some(&gt.subject_id) {
+            self.subjects.push(gt.subject_id);
+        }
+        Ok(())
+    }
+}
+
+/// The 4 x 4 contact sheet of 16 frames spread evenly over the run.
+struct Sheet {
+    pick: Vec<u32>,
+    w: usize,
+    h: usize,
+    data: Vec<u8>,
+    tile: Vec<u8>,
+}
+
+impl Sheet {
+    fn new(frames: u32, w: usize, h: usize) -> Self {
+        Self {
+            pick: (0..16u32)
+                .map(|i| ((2 * i + 1) as u64 * u64::from(frames) / 32) as u32)
+                .collect(),
+            w,
+            h,
+            data: vec![0u8; 4 * w * 4 * h * 3],
+            tile: vec![0u8; w * h * 3],
+        }
+    }
+
+    fn offer(&mut self, global: u32, rgb8: &[u8], gt: &GroundTruth) {
+        let Some(slot) = self.pick.iter().position(|&p| p == global) else {
+            return;
+        };
+        let (w, h) = (self.w, self.h);
+        self.tile.copy_from_slice(rgb8);
+        let mut c = draw::Canvas {
+            width: w,
+            height: h,
+            data: &mut self.tile,
+        };
+        let r = (w.min(h) as f32 / 160.0).max(0.6);
+        let left: u32 = [1u32, 4, 7, 10, 13, 16, 18, 20, 22]
+            .iter()
+            .map(|j| 1 << j)
+            .sum();
+        c.skeleton(&gt.joints_2d_px, gt.in_image, &draw::SMPL_PARENTS, [255, 230, 40], [255, 60, 40], r);
+        c.skeleton(&gt.joints_2d_px, gt.in_image & left, &draw::SMPL_PARENTS, [40, 220, 255], [40, 120, 255], r);
+        let (tx, ty) = (slot % 4, slot / 4);
+        for y in 0..h {
+            let dst = ((ty * h + y) * 4 * w + tx * w) * 3;
+            self.data[dst..dst + w * 3].copy_from_slice(&self.tile[y * w * 3..(y + 1) * w * 3]);
+        }
+    }
+
+    fn save(self, path: &Path) -> anyhow::Result<()> {
+        image::RgbImage::from_raw((4 * self.w) as u32, (4 * self.h) as u32, self.data)
+            .context("contact sheet buffer")?
+            .save(path)
+            .with_context(|| format!("writing the contact sheet {}", path.display()))
+    }
+}
+
+/// The lens as `meta.json` lists it (data.py's `lens_from_toml` keys, plus the model),
+/// in f64 as calibrated (`labels.npz` holds the same values as f32).
+fn lens_json(calib: &Calibration) -> anyhow::Result<serde_json::Value> {
+    // Fails, naming the lens model, where labels.npz could not describe the lens.
+    crate::synth::tensors::lens_vector(&calib.lens)?;
+    let (fx, fy, cx, cy, k) = match &calib.lens {
+        Lens::Equidistant(l) => (l.f_px, l.f_px, l.cx_px, l.cy_px, [0.0; 4]),
+        Lens::KannalaBrandt(l) => (l.fx_px, l.fy_px, l.cx_px, l.cy_px, l.k),
+        _ => bail!("lens model {}: not expressible as fx fy cx cy k1..k4", calib.lens.model_name()),
+    };
+    Ok(serde_json::json!({
+        "model": calib.lens.model_name(),
+        "fx": fx, "fy": fy, "cx": cx, "cy": cy, "k": k,
+        "width": calib.width_px, "height": calib.height_px,
+        "fov_deg": 2.0 * calib.lens.max_theta_rad().to_degrees(),
+    }))
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     if a.frames == 0 {
         bail!("--frames: expected at least 1 frame");
@@ -199,38 +361,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut gen =
         Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
     let (w, h) = (gen.width(), gen.height());
-
-    let header = Header::new(calib_text)
-        .with_meta(
-            "producer",
-            format!(
-                "f2m synth {} (synth v{SYNTH_VERSION})",
-                env!("CARGO_PKG_VERSION")
-            ),
-        )
-        .with_meta("synth_version", SYNTH_VERSION.to_string())
-        .with_meta("synth_seed", a.seed.to_string())
-        .with_meta("split", a.split.name())
-        .with_meta("subjects", subjects.to_string())
-        .with_meta("first_subject", a.first_subject.to_string())
-        .with_meta("fps", format!("{}", a.fps))
-        .with_meta(
-            "body_model",
-            body_path
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-        )
-        .with_meta("body_vertices", body.num_vertices().to_string());
-    let mut writer = Writer::create(
-        &a.out,
-        &header,
-        WriterOptions {
-            sync: SyncPolicy::OnClose,
-            write_index: true,
-        },
-    )
-    .with_context(|| format!("creating {}", a.out.display()))?;
     let pixel_format = match a.format {
         OutFormat::Rgb24 => PixelFormat::Rgb24,
         OutFormat::Yuyv => PixelFormat::Yuyv,
@@ -242,16 +372,67 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         height_px: h as u32,
         stride_bytes: (w * a.format.bytes_per_pixel()) as u32,
     };
+    let producer = format!(
+        "f2m synth {} (synth v{SYNTH_VERSION})",
+        env!("CARGO_PKG_VERSION")
+    );
 
-    // Contact sheet: 16 frames spread evenly over the run.
-    let sheet_pick: Vec<u32> = (0..16u32)
-        .map(|i| ((2 * i + 1) as u64 * u64::from(a.frames) / 32) as u32)
-        .collect();
-    let mut sheet = a
-        .contact_sheet
-        .as_ref()
-        .map(|_| vec![0u8; 4 * w * 4 * h * 3]);
-    let mut sheet_tile = vec![0u8; w * h * 3];
+    let mut tensors = match &a.train_tensors {
+        Some(dir) => {
+            let (remapper, spec, remap_what) = remapper(&a, &calib, layout)?;
+            let writer = TensorWriter::create(
+                dir,
+                u64::from(a.frames),
+                spec.height_px,
+                spec.width_px,
+                &calib.lens,
+                (calib.width_px, calib.height_px),
+            )
+            .with_context(|| format!("--train-tensors {}", dir.display()))?;
+            Some(TensorOut {
+                equirect: vec![0u8; remapper.rgb8_len()],
+                remapper,
+                spec,
+                remap_what,
+                writer,
+                subjects: Vec::new(),
+            })
+        }
+        None => None,
+    };
+    let mut writer = match &a.out {
+        Some(out) => {
+            let header = Header::new(calib_text.clone())
+                .with_meta("producer", producer.clone())
+                .with_meta("synth_version", SYNTH_VERSION.to_string())
+                .with_meta("synth_seed", a.seed.to_string())
+                .with_meta("split", a.split.name())
+                .with_meta("subjects", subjects.to_string())
+                .with_meta("first_subject", a.first_subject.to_string())
+                .with_meta("fps", format!("{}", a.fps))
+                .with_meta(
+                    "body_model",
+                    body_path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                )
+                .with_meta("body_vertices", body.num_vertices().to_string());
+            Some(
+                Writer::create(
+                    out,
+                    &header,
+                    WriterOptions {
+                        sync: SyncPolicy::OnClose,
+                        write_index: true,
+                    },
+                )
+                .with_context(|| format!("creating {}", out.display()))?,
+            )
+        }
+        None => None,
+    };
+    let mut sheet = a.contact_sheet.as_ref().map(|_| Sheet::new(a.frames, w, h));
 
     let mut activity_frames = [0u32; Activity::ALL.len()];
     let start = Instant::now();
@@ -268,79 +449,90 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 activity_frames[i] += 1;
             }
             let ts_capture_ns = (f64::from(global) * 1e9 / f64::from(a.fps)).round() as u64;
-            writer
-                .write_frame(&NewFrame {
-                    v4l2_sequence: global,
-                    ts_capture_ns,
-                    layout,
-                    payload: gen.payload(),
-                    ground_truth: Some(gen.ground_truth()),
-                })
-                .with_context(|| format!("writing frame {global}"))?;
+            if let Some(writer) = writer.as_mut() {
+                writer
+                    .write_frame(&NewFrame {
+                        v4l2_sequence: global,
+                        ts_capture_ns,
+                        layout,
+                        payload: gen.payload(),
+                        ground_truth: Some(gen.ground_truth()),
+                    })
+                    .with_context(|| format!("writing frame {global}"))?;
+            }
+            if let Some(t) = tensors.as_mut() {
+                t.push(gen.payload(), gen.ground_truth())
+                    .with_context(|| format!("training tensors, frame {global}"))?;
+            }
             if let Some(sheet) = sheet.as_mut() {
-                if let Some(slot) = sheet_pick.iter().position(|&p| p == global) {
-                    sheet_tile.copy_from_slice(gen.rgb8());
-                    let gt = gen.ground_truth();
-                    let mut c = draw::Canvas {
-                        width: w,
-                        height: h,
-                        data: &mut sheet_tile,
-                    };
-                    let r = (w.min(h) as f32 / 160.0).max(0.6);
-                    let left: u32 = [1u32, 4, 7, 10, 13, 16, 18, 20, 22]
-                        .iter()
-                        .map(|j| 1 << j)
-                        .sum();
-                    c.skeleton(
-                        &gt.joints_2d_px,
-                        gt.in_image,
-                        &draw::SMPL_PARENTS,
-                        [255, 230, 40],
-                        [255, 60, 40],
-                        r,
-                    );
-                    c.skeleton(
-                        &gt.joints_2d_px,
-                        gt.in_image & left,
-                        &draw::SMPL_PARENTS,
-                        [40, 220, 255],
-                        [40, 120, 255],
-                        r,
-                    );
-                    let (tx, ty) = (slot % 4, slot / 4);
-                    for y in 0..h {
-                        let dst = ((ty * h + y) * 4 * w + tx * w) * 3;
-                        sheet[dst..dst + w * 3]
-                            .copy_from_slice(&sheet_tile[y * w * 3..(y + 1) * w * 3]);
-                    }
-                }
+                sheet.offer(global, gen.rgb8(), gen.ground_truth());
             }
             global += 1;
         }
     }
     let render_s = start.elapsed().as_secs_f64();
-    let report = writer
-        .finish()
-        .with_context(|| format!("finishing {}", a.out.display()))?;
+    let fps_render = f64::from(global) / render_s.max(1e-9);
+    let report = match (writer, &a.out) {
+        (Some(wr), Some(out)) => Some((
+            wr.finish()
+                .with_context(|| format!("finishing {}", out.display()))?,
+            out,
+        )),
+        _ => None,
+    };
+    if let Some(t) = tensors {
+        let mut subjects_seen = t.subjects.clone();
+        subjects_seen.sort_unstable();
+        subjects_seen.dedup();
+        let meta = serde_json::json!({
+            "n": global,
+            "input_hw": [t.spec.height_px, t.spec.width_px],
+            "fov_deg": [t.spec.fov_h_deg, t.spec.fov_v_deg],
+            "split": a.split.name(),
+            "subjects": subjects_seen.len(),
+            "first_subject": a.first_subject,
+            "lens": lens_json(&calib)?,
+            "calibration_fingerprint": format!("{:#018x}", calib.fingerprint()),
+            "remap": t.remap_what,
+            "style": "train",
+            "seed": a.seed,
+            "fps": a.fps,
+            "format": a.format.name(),
+            "producer": producer,
+            "synth_version": SYNTH_VERSION,
+            "recordings": a.out.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "seconds": render_s,
+        });
+        let dir = t.writer.finish(&meta)?;
+        if !a.quiet {
+            eprintln!(
+                "f2m synth: training tensors {} frames {}x{} -> {}",
+                global,
+                t.spec.width_px,
+                t.spec.height_px,
+                dir.display()
+            );
+        }
+    }
     if let (Some(path), Some(sheet)) = (&a.contact_sheet, sheet) {
-        image::RgbImage::from_raw((4 * w) as u32, (4 * h) as u32, sheet)
-            .context("contact sheet buffer")?
-            .save(path)
-            .with_context(|| format!("writing the contact sheet {}", path.display()))?;
+        sheet.save(path)?;
     }
     if !a.quiet {
+        let dest = match &report {
+            Some((r, out)) => format!("{} ({} bytes)", out.display(), r.file_len),
+            None => "no recording".to_string(),
+        };
         eprintln!(
-            "f2m synth: {} frames ({}x{} {}) of {} {} subjects in {:.2} s ({:.0} frames/s) -> {} ({} bytes)",
-            report.frames,
+            "f2m synth: {} frames ({}x{} {}) of {} {} subjects in {:.2} s ({:.0} frames/s) -> {}",
+            global,
             w,
             h,
             a.format.name(),
             subjects,
             a.split.name(),
             render_s,
-            f64::from(report.frames) / render_s.max(1e-9),
-            a.out.display(),
-            report.file_len
+            fps_render,
+            dest
         );
         let mix: Vec<String> = Activity::ALL
             .iter()

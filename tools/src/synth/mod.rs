@@ -9,6 +9,7 @@
 //! - [`scene`]: the room, clutter, a table and a held object, ray cast per pixel.
 //! - [`camera`]: the renderer's fast lens path and the sensor (noise, formats).
 //! - [`generator`]: ties them together frame by frame and fills the ground truth.
+//! - [`tensors`]: the training tensors (`images.npy`, `labels.npz`, `meta.json`).
 //!
 //! Documented ranges and conventions: `docs/synth.md`.
 
@@ -20,3 +21,4 @@ pub mod pose;
 pub mod raster;
 pub mod rng;
 pub mod scene;
+pub mod tensors;
