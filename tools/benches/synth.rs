@@ -16,6 +16,7 @@ use glam::{Mat3, Vec3};
 use synth::appearance::Split;
 use synth::camera::{default_calibration_toml, OutFormat};
 use synth::generator::{Config, Generator};
+use synth::style::Style;
 
 fn main() {
     divan::main();
@@ -48,6 +49,7 @@ fn frame(bencher: divan::Bencher, size: u32) {
         first_subject: 0,
         fps: 30.0,
         format: OutFormat::Rgb24,
+        style: Style::Train,
     };
     let mut gen = Generator::new(&body, &weights, &calib, cfg).expect("generator");
     gen.start_clip(0, 1_000_000).expect("clip");

@@ -14,7 +14,9 @@ use f2m_runtime::lens::file::parse_toml;
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
 use synth::appearance::Split;
 use synth::camera::{default_calibration_toml, OutFormat};
+use synth::camera::Blur;
 use synth::generator::{Config, Generator};
+use synth::style::Style;
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -45,20 +47,50 @@ fn render_allocates_nothing_per_frame() {
     let body = BodyModel::load(&path).unwrap();
     let weights = Npz::open(&path).unwrap().f64("weights").unwrap().data;
     let calib = parse_toml(&default_calibration_toml(128, 128), "<built-in>", None).unwrap();
-    for format in [OutFormat::Rgb24, OutFormat::Yuyv] {
-        let cfg = Config { frames: 40, seed: 9, split: Split::Test, subjects: 2, first_subject: 0, fps: 30.0, format };
+    // Enough clips that JPEG artefacts, each blur and a near occluder all occur.
+    let (mut jpeg, mut motion, mut gauss, mut near) = (0, 0, 0, 0);
+    for (format, style) in [
+        (OutFormat::Rgb24, Style::Train),
+        (OutFormat::Yuyv, Style::Heldout),
+    ] {
+        let subjects = 12;
+        let cfg = Config {
+            frames: subjects * 6,
+            seed: 9,
+            split: Split::Test,
+            subjects,
+            first_subject: 0,
+            fps: 30.0,
+            format,
+            style,
+        };
         let mut gen = Generator::new(&body, &weights, &calib, cfg).unwrap();
-        for k in 0..2 {
+        for k in 0..subjects {
             let (_, n) = gen.clip_range(k);
             gen.start_clip(k, n).unwrap();
+            let s = *gen.sensor().unwrap();
+            jpeg += usize::from(s.jpeg_quality.is_some());
+            motion += usize::from(matches!(s.blur, Blur::Motion { .. }));
+            gauss += usize::from(matches!(s.blur, Blur::Gaussian { .. }));
+            near += usize::from(gen.has_near_thing());
             gen.render(0).unwrap(); // first frame may size the scratch buffers
             let before = ALLOCS.load(Ordering::Relaxed);
             for f in 1..n {
                 gen.render(f).unwrap();
             }
             let after = ALLOCS.load(Ordering::Relaxed);
-            assert_eq!(after - before, 0, "{} allocations in {} frames ({format:?})", after - before, n - 1);
+            assert_eq!(
+                after - before,
+                0,
+                "{} allocations in {} frames ({format:?}, {style:?}, clip {k})",
+                after - before,
+                n - 1
+            );
             assert!(gen.payload().iter().any(|&b| b > 0));
         }
     }
+    assert!(
+        jpeg > 0 && motion > 0 && gauss > 0 && near > 0,
+        "jpeg {jpeg}, motion blur {motion}, gaussian blur {gauss}, near things {near} of 24 clips"
+    );
 }

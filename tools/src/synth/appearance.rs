@@ -16,6 +16,7 @@ use glam::Vec3;
 use super::mount::{Mount, MOUNT_RANGES};
 use super::pose::j;
 use super::rng::{derive, mix64, Pcg32};
+use super::style::Style;
 
 /// Number of shape parameters drawn.
 pub const NUM_BETAS: usize = 10;
@@ -47,12 +48,17 @@ impl Split {
     }
 }
 
-/// A procedural pattern.
+/// A procedural pattern (evaluated at the rest-pose vertex, so it moves with the body).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Pattern {
     Solid,
     /// Horizontal stripes (along the body's height), period in metres.
     Stripes {
+        period_m: f32,
+        duty: f32,
+    },
+    /// Vertical stripes (across the body, along x), period in metres.
+    VStripes {
         period_m: f32,
         duty: f32,
     },
@@ -64,6 +70,37 @@ pub enum Pattern {
     Noise {
         scale_m: f32,
     },
+    /// A smooth blend from the first colour to the second along the height.
+    Gradient {
+        length_m: f32,
+    },
+    // Held-out families (`Style::Heldout` only).
+    /// Polka dots on a 3D lattice: spacing and dot radius, metres.
+    Dots {
+        spacing_m: f32,
+        radius_m: f32,
+    },
+    /// Camouflage: thresholded two-octave noise, two levels (base, second, and a dark
+    /// third shade of the second).
+    Camo {
+        scale_m: f32,
+    },
+    /// Stripes at 45 degrees (along x + y).
+    Diagonal {
+        period_m: f32,
+        duty: f32,
+    },
+}
+
+impl Pattern {
+    /// Whether the pattern belongs to the held-out family.
+    #[allow(dead_code)] // tests
+    pub fn is_heldout(&self) -> bool {
+        matches!(
+            self,
+            Pattern::Dots { .. } | Pattern::Camo { .. } | Pattern::Diagonal { .. }
+        )
+    }
 }
 
 /// A material: two colours and how they are mixed.
@@ -80,8 +117,12 @@ pub enum Region {
     Skin,
     Hair,
     Shirt,
+    /// The part of the arms the shirt covers (its own material in 20% of subjects).
+    Sleeve,
     Trousers,
     Shoes,
+    Gloves,
+    Socks,
 }
 
 /// One synthetic person.
@@ -97,10 +138,18 @@ pub struct Subject {
     pub skin: Material,
     pub hair: Material,
     pub shirt: Material,
+    pub sleeves: Material,
     pub trousers: Material,
-    pub shoes: Material,
-    pub long_sleeves: bool,
-    pub long_trousers: bool,
+    /// `None`: bare feet or socks.
+    pub shoes: Option<Material>,
+    /// Socks on bare feet (only without shoes).
+    pub socks: Option<Material>,
+    pub gloves: Option<Material>,
+    /// Where the sleeves end along the arm: 0 at the shoulder joint, 1 at the wrist
+    /// joint (negative: sleeveless, the shoulder bare too).
+    pub sleeve_frac: f32,
+    /// Where the trousers end along the leg: 0 at the hip joint, 1 at the ankle joint.
+    pub trouser_frac: f32,
     /// Waist line between the pelvis (0) and spine1 (1) joint heights.
     pub waist_frac: f32,
 }
@@ -161,23 +210,48 @@ pub fn hsv(h: f32, s: f32, v: f32) -> [f32; 3] {
     [(r + m) * 255.0, (g + m) * 255.0, (b + m) * 255.0]
 }
 
-fn draw_pattern(rng: &mut Pcg32) -> Pattern {
-    match rng.weighted(&[0.4, 0.25, 0.15, 0.2]) {
-        0 => Pattern::Solid,
-        1 => Pattern::Stripes {
-            period_m: rng.range(0.04, 0.14),
-            duty: rng.range(0.3, 0.7),
+fn draw_pattern(rng: &mut Pcg32, style: Style) -> Pattern {
+    match style {
+        Style::Train => match rng.weighted(&[0.32, 0.16, 0.1, 0.14, 0.18, 0.1]) {
+            0 => Pattern::Solid,
+            1 => Pattern::Stripes {
+                period_m: rng.range(0.02, 0.16),
+                duty: rng.range(0.3, 0.7),
+            },
+            2 => Pattern::VStripes {
+                period_m: rng.range(0.02, 0.12),
+                duty: rng.range(0.3, 0.7),
+            },
+            3 => Pattern::Checks {
+                cell_m: rng.range(0.02, 0.1),
+            },
+            4 => Pattern::Noise {
+                scale_m: rng.range(0.015, 0.1),
+            },
+            _ => Pattern::Gradient {
+                length_m: rng.range(0.3, 1.2),
+            },
         },
-        2 => Pattern::Checks {
-            cell_m: rng.range(0.03, 0.09),
-        },
-        _ => Pattern::Noise {
-            scale_m: rng.range(0.02, 0.08),
+        Style::Heldout => match rng.weighted(&[0.4, 0.35, 0.25]) {
+            0 => {
+                let spacing_m = rng.range(0.03, 0.1);
+                Pattern::Dots {
+                    spacing_m,
+                    radius_m: spacing_m * rng.range(0.18, 0.38),
+                }
+            }
+            1 => Pattern::Camo {
+                scale_m: rng.range(0.04, 0.12),
+            },
+            _ => Pattern::Diagonal {
+                period_m: rng.range(0.03, 0.14),
+                duty: rng.range(0.3, 0.7),
+            },
         },
     }
 }
 
-fn draw_material(rng: &mut Pcg32) -> Material {
+fn draw_material(rng: &mut Pcg32, style: Style) -> Material {
     let base = cloth_colour(rng);
     let second = if rng.chance(0.5) {
         cloth_colour(rng)
@@ -189,7 +263,29 @@ fn draw_material(rng: &mut Pcg32) -> Material {
     Material {
         base,
         second,
-        pattern: draw_pattern(rng),
+        pattern: draw_pattern(rng, style),
+    }
+}
+
+/// Sleeve end along the arm (0 shoulder, 1 wrist): long, short, three-quarter,
+/// sleeveless or anywhere.
+fn draw_sleeve_frac(rng: &mut Pcg32) -> f32 {
+    match rng.weighted(&[0.35, 0.25, 0.15, 0.1, 0.15]) {
+        0 => rng.range(0.92, 1.0),
+        1 => rng.range(0.15, 0.45),
+        2 => rng.range(0.5, 0.9),
+        3 => rng.range(-0.15, 0.0),
+        _ => rng.range(-0.1, 1.0),
+    }
+}
+
+/// Trouser end along the leg (0 hip, 1 ankle): full length, shorts, cropped or anywhere.
+fn draw_trouser_frac(rng: &mut Pcg32) -> f32 {
+    match rng.weighted(&[0.55, 0.2, 0.1, 0.15]) {
+        0 => rng.range(0.97, 1.0),
+        1 => rng.range(0.25, 0.55),
+        2 => rng.range(0.6, 0.9),
+        _ => rng.range(0.15, 1.0),
     }
 }
 
@@ -199,8 +295,9 @@ impl Subject {
         mix64((split_code << 56) | index as u64)
     }
 
-    /// The subject `index` of `split`.
-    pub fn new(split: Split, index: u32) -> Self {
+    /// The subject `index` of `split`, dressed from `style`'s clothing-pattern family
+    /// (shape, mount, skin and hair do not depend on the style).
+    pub fn new(split: Split, index: u32, style: Style) -> Self {
         let identity_seed = Self::identity_seed(split.code(), index);
         let mut rng = Pcg32::new(derive(identity_seed, 1, 0));
         let mut betas = [0.0f32; NUM_BETAS];
@@ -224,37 +321,57 @@ impl Subject {
             second: [hair_c[0] * 0.7, hair_c[1] * 0.7, hair_c[2] * 0.7],
             pattern: Pattern::Noise { scale_m: 0.01 },
         };
-        let shirt = draw_material(&mut arng);
-        let mut trousers = draw_material(&mut arng);
-        if arng.chance(0.4) {
-            // Jeans, greys and blacks are common.
+        // Clothing: its own stream per style, so that the two styles dress the same
+        // person in unrelated clothes.
+        let mut crng = Pcg32::new(derive(identity_seed, 4, style.code()));
+        let shirt = draw_material(&mut crng, style);
+        let sleeves = if crng.chance(0.2) {
+            draw_material(&mut crng, style)
+        } else {
+            shirt
+        };
+        let mut trousers = draw_material(&mut crng, style);
+        if crng.chance(0.35) {
+            // Jeans, greys and blacks are common (plain or with the style's pattern).
             trousers.base = [
                 [60.0, 80.0, 120.0],
                 [40.0, 40.0, 45.0],
                 [110.0, 110.0, 105.0],
                 [150.0, 130.0, 100.0],
-            ][arng.below(4) as usize];
-            trousers.base = jitter(&mut arng, trousers.base, 0.15);
+            ][crng.below(4) as usize];
+            trousers.base = jitter(&mut crng, trousers.base, 0.15);
             trousers.second = [
                 trousers.base[0] * 0.8,
                 trousers.base[1] * 0.8,
                 trousers.base[2] * 0.8,
             ];
-            trousers.pattern = Pattern::Noise { scale_m: 0.02 };
+            if style == Style::Train {
+                trousers.pattern = Pattern::Noise { scale_m: 0.02 };
+            }
         }
-        let shoe_c = if arng.chance(0.5) {
-            jitter(&mut arng, [35.0, 32.0, 30.0], 0.3)
-        } else {
-            cloth_colour(&mut arng)
-        };
-        let shoes = Material {
-            base: shoe_c,
-            second: [230.0, 230.0, 225.0],
-            pattern: Pattern::Solid,
-        };
-        let long_sleeves = arng.chance(0.5);
-        let long_trousers = arng.chance(0.75);
-        let waist_frac = arng.range(0.2, 1.1);
+        let shoes = crng.chance(0.85).then(|| {
+            let base = if crng.chance(0.5) {
+                jitter(&mut crng, [35.0, 32.0, 30.0], 0.3)
+            } else {
+                cloth_colour(&mut crng)
+            };
+            Material {
+                base,
+                second: [230.0, 230.0, 225.0],
+                pattern: Pattern::Solid,
+            }
+        });
+        let socks = (shoes.is_none() && crng.chance(0.5)).then(|| draw_material(&mut crng, style));
+        let gloves = crng.chance(0.12).then(|| {
+            let mut m = draw_material(&mut crng, style);
+            if crng.chance(0.5) {
+                m.pattern = Pattern::Solid;
+            }
+            m
+        });
+        let sleeve_frac = draw_sleeve_frac(&mut crng);
+        let trouser_frac = draw_trouser_frac(&mut crng);
+        let waist_frac = crng.range(0.2, 1.1);
         Self {
             split,
             index,
@@ -265,19 +382,40 @@ impl Subject {
             skin,
             hair,
             shirt,
+            sleeves,
             trousers,
             shoes,
-            long_sleeves,
-            long_trousers,
+            socks,
+            gloves,
+            sleeve_frac,
+            trouser_frac,
             waist_frac,
         }
     }
 
     /// The region of a vertex with dominant joint `joint` at shaped rest position `p`,
-    /// given the shaped rest joints.
+    /// given the shaped rest joints (the rest pose is a T-pose: arms along x, legs
+    /// along -y).
     pub fn region(&self, joint: usize, p: Vec3, joints_rest: &[Vec3; 24]) -> Region {
         let waist_y = joints_rest[j::PELVIS].y
             + self.waist_frac * (joints_rest[j::SPINE1].y - joints_rest[j::PELVIS].y);
+        // Position along the arm (0 shoulder joint, 1 wrist joint) and leg (0 hip, 1 ankle).
+        let arm_s = |left: bool| {
+            let (sh, wr) = if left {
+                (joints_rest[j::L_SHOULDER], joints_rest[j::L_WRIST])
+            } else {
+                (joints_rest[j::R_SHOULDER], joints_rest[j::R_WRIST])
+            };
+            (p.x - sh.x) / (wr.x - sh.x)
+        };
+        let leg_s = |left: bool| {
+            let (hip, ank) = if left {
+                (joints_rest[j::L_HIP], joints_rest[j::L_ANKLE])
+            } else {
+                (joints_rest[j::R_HIP], joints_rest[j::R_ANKLE])
+            };
+            (hip.y - p.y) / (hip.y - ank.y)
+        };
         match joint {
             j::HEAD => {
                 let h = joints_rest[j::HEAD];
@@ -295,34 +433,38 @@ impl Subject {
                     Region::Trousers
                 }
             }
-            j::L_COLLAR | j::R_COLLAR | j::L_SHOULDER | j::R_SHOULDER => Region::Shirt,
-            j::L_ELBOW | j::R_ELBOW => {
-                if self.long_sleeves {
-                    Region::Shirt
+            j::L_COLLAR | j::R_COLLAR => Region::Shirt,
+            j::L_SHOULDER | j::R_SHOULDER | j::L_ELBOW | j::R_ELBOW | j::L_WRIST
+            | j::R_WRIST | j::L_HAND | j::R_HAND => {
+                let left = matches!(joint, j::L_SHOULDER | j::L_ELBOW | j::L_WRIST | j::L_HAND);
+                let s = arm_s(left);
+                // The shoulder joint's vertices nearest the torso stay under the shirt.
+                let shoulder = matches!(joint, j::L_SHOULDER | j::R_SHOULDER);
+                if s < self.sleeve_frac || (shoulder && s < -0.15) {
+                    Region::Sleeve
+                } else if s > 1.03 && self.gloves.is_some() {
+                    Region::Gloves
                 } else {
                     Region::Skin
                 }
             }
-            j::L_HIP | j::R_HIP => Region::Trousers,
-            j::L_KNEE | j::R_KNEE => {
-                if self.long_trousers {
-                    Region::Trousers
-                } else {
-                    Region::Skin
-                }
-            }
-            j::L_ANKLE | j::R_ANKLE => {
-                let a = joints_rest[joint];
-                if p.y < a.y + 0.03 {
+            j::L_HIP | j::R_HIP | j::L_KNEE | j::R_KNEE | j::L_ANKLE | j::R_ANKLE
+            | j::L_FOOT | j::R_FOOT => {
+                let left = matches!(joint, j::L_HIP | j::L_KNEE | j::L_ANKLE | j::L_FOOT);
+                let ankle = joints_rest[if left { j::L_ANKLE } else { j::R_ANKLE }];
+                let foot = matches!(joint, j::L_FOOT | j::R_FOOT) || p.y < ankle.y + 0.03;
+                if foot && self.shoes.is_some() {
                     Region::Shoes
-                } else if self.long_trousers {
+                } else if p.y < ankle.y + 0.06 && self.socks.is_some() {
+                    Region::Socks
+                } else if leg_s(left) < self.trouser_frac || (matches!(joint, j::L_HIP | j::R_HIP) && leg_s(left) < 0.1)
+                {
                     Region::Trousers
                 } else {
                     Region::Skin
                 }
             }
-            j::L_FOOT | j::R_FOOT => Region::Shoes,
-            _ => Region::Skin, // wrists, hands
+            _ => Region::Skin,
         }
     }
 
@@ -331,8 +473,11 @@ impl Subject {
             Region::Skin => &self.skin,
             Region::Hair => &self.hair,
             Region::Shirt => &self.shirt,
+            Region::Sleeve => &self.sleeves,
             Region::Trousers => &self.trousers,
-            Region::Shoes => &self.shoes,
+            Region::Shoes => self.shoes.as_ref().unwrap_or(&self.skin),
+            Region::Gloves => self.gloves.as_ref().unwrap_or(&self.skin),
+            Region::Socks => self.socks.as_ref().unwrap_or(&self.skin),
         }
     }
 }
@@ -388,16 +533,21 @@ pub fn value_noise3(p: Vec3, salt: u32) -> f32 {
 
 /// The albedo (sRGB 0-255) of `m` at rest position `p`.
 pub fn albedo(m: &Material, p: Vec3, salt: u32) -> [f32; 3] {
+    let stripe = |q: f32, duty: f32| {
+        let ph = q - floor_i(q).0;
+        if ph < duty {
+            1.0
+        } else {
+            0.0
+        }
+    };
+    let mut third = false;
     let w = match m.pattern {
         Pattern::Solid => 0.0,
-        Pattern::Stripes { period_m, duty } => {
-            let q = p.y / period_m;
-            let ph = q - floor_i(q).0;
-            if ph < duty {
-                1.0
-            } else {
-                0.0
-            }
+        Pattern::Stripes { period_m, duty } => stripe(p.y / period_m, duty),
+        Pattern::VStripes { period_m, duty } => stripe(p.x / period_m, duty),
+        Pattern::Diagonal { period_m, duty } => {
+            stripe((p.x + p.y) * core::f32::consts::FRAC_1_SQRT_2 / period_m, duty)
         }
         Pattern::Checks { cell_m } => {
             let c = p / cell_m;
@@ -408,12 +558,45 @@ pub fn albedo(m: &Material, p: Vec3, salt: u32) -> [f32; 3] {
                 + 0.35 * value_noise3(p / (0.37 * scale_m), salt ^ 1);
             smooth01((n - 0.3) / 0.4)
         }
+        Pattern::Gradient { length_m } => {
+            let q = p.y / length_m;
+            smooth01(1.0 - (2.0 * (q - floor_i(q).0) - 1.0).abs())
+        }
+        Pattern::Dots {
+            spacing_m,
+            radius_m,
+        } => {
+            let c = p / spacing_m;
+            let centre = Vec3::new(floor_i(c.x).0 + 0.5, floor_i(c.y).0 + 0.5, floor_i(c.z).0 + 0.5);
+            let d = (c - centre).length() * spacing_m;
+            if d < radius_m {
+                1.0
+            } else {
+                0.0
+            }
+        }
+        Pattern::Camo { scale_m } => {
+            let n = 0.6 * value_noise3(p / scale_m, salt) + 0.4 * value_noise3(p / (0.45 * scale_m), salt ^ 3);
+            if n > 0.62 {
+                third = true;
+                1.0
+            } else if n > 0.45 {
+                1.0
+            } else {
+                0.0
+            }
+        }
+    };
+    let second = if third {
+        [m.second[0] * 0.5, m.second[1] * 0.5, m.second[2] * 0.45]
+    } else {
+        m.second
     };
     // Fine fabric grain on top.
     let grain = 0.94 + 0.12 * value_noise3(p / 0.006, salt ^ 7);
     let mut out = [0.0f32; 3];
     for c in 0..3 {
-        out[c] = ((m.base[c] + (m.second[c] - m.base[c]) * w) * grain).clamp(0.0, 255.0);
+        out[c] = ((m.base[c] + (second[c] - m.base[c]) * w) * grain).clamp(0.0, 255.0);
     }
     out
 }
@@ -440,9 +623,39 @@ mod tests {
         seeds.sort_unstable();
         seeds.dedup();
         assert_eq!(seeds.len(), n);
-        let a = Subject::new(Split::Train, 5);
-        assert_eq!(a, Subject::new(Split::Train, 5));
-        assert_ne!(a.betas, Subject::new(Split::Val, 5).betas);
+        let a = Subject::new(Split::Train, 5, Style::Train);
+        assert_eq!(a, Subject::new(Split::Train, 5, Style::Train));
+        assert_ne!(a.betas, Subject::new(Split::Val, 5, Style::Train).betas);
+        // The style dresses the person; it does not change who they are.
+        let h = Subject::new(Split::Train, 5, Style::Heldout);
+        assert_eq!((a.betas, a.mount, a.skin), (h.betas, h.mount, h.skin));
         assert!(a.betas.iter().all(|b| b.abs() <= BETA_CLIP));
+    }
+
+    #[test]
+    fn clothing_patterns_of_the_two_styles_are_disjoint() {
+        let (mut sleeves, mut trousers) = (Vec::new(), Vec::new());
+        for i in 0..400 {
+            let t = Subject::new(Split::Train, i, Style::Train);
+            let h = Subject::new(Split::Test, i, Style::Heldout);
+            for m in [&t.shirt, &t.sleeves, &t.trousers].into_iter().chain(t.socks.iter()).chain(t.gloves.iter()) {
+                assert!(!m.pattern.is_heldout(), "train subject {i}: {:?}", m.pattern);
+            }
+            for m in [&h.shirt, &h.sleeves, &h.trousers].into_iter().chain(h.socks.iter()).chain(h.gloves.iter()) {
+                assert!(m.pattern.is_heldout() || m.pattern == Pattern::Solid, "held-out subject {i}: {:?}", m.pattern);
+            }
+            assert!(h.shirt.pattern.is_heldout(), "{:?}", h.shirt.pattern);
+            sleeves.push(t.sleeve_frac);
+            trousers.push(t.trouser_frac);
+        }
+        // Continuous lengths: sleeveless to long, shorts to full length, many values.
+        let lo = |v: &[f32]| v.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = |v: &[f32]| v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        assert!(lo(&sleeves) < 0.0 && hi(&sleeves) > 0.95);
+        assert!(lo(&trousers) < 0.3 && hi(&trousers) > 0.97);
+        let mut distinct = sleeves.clone();
+        distinct.sort_by(f32::total_cmp);
+        distinct.dedup();
+        assert!(distinct.len() > 390);
     }
 }

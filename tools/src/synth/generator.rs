@@ -25,11 +25,32 @@ use f2m_runtime::smpl::{BodyModel, HEAD_JOINT, NUM_JOINTS};
 use glam::{Affine3A, Mat3, Vec2, Vec3};
 
 use super::appearance::{albedo, Split, Subject};
-use super::camera::{convert, ExactLens, FastLens, OutFormat, Sensor};
+use super::camera::{convert, ExactLens, FastLens, OutFormat, Sensor, SensorScratch};
+use super::mount::MountJitter;
 use super::pose::{euler_to_mat3, j, mat3_to_axis_angle, Activity, Clip};
 use super::raster::{draw_mesh, Canvas, DrawStats, Light, MeshScratch, RasterParams};
 use super::rng::{derive, Pcg32};
-use super::scene::{Blob, FrameView, Rays, Scene};
+use super::scene::{render_near, Blob, Capsule, FrameView, NearThing, Rays, Scene};
+use super::style::{LightRig, Style};
+
+/// Body segments that cast the key light's shadow on the floor: joints and radius (m).
+const SHADOW_SEGMENTS: [(usize, usize, f32); 15] = [
+    (j::PELVIS, j::SPINE3, 0.15),
+    (j::SPINE3, j::NECK, 0.1),
+    (j::HEAD, j::HEAD, 0.1),
+    (j::L_HIP, j::L_KNEE, 0.075),
+    (j::R_HIP, j::R_KNEE, 0.075),
+    (j::L_KNEE, j::L_ANKLE, 0.055),
+    (j::R_KNEE, j::R_ANKLE, 0.055),
+    (j::L_ANKLE, j::L_FOOT, 0.05),
+    (j::R_ANKLE, j::R_FOOT, 0.05),
+    (j::L_SHOULDER, j::L_ELBOW, 0.05),
+    (j::R_SHOULDER, j::R_ELBOW, 0.05),
+    (j::L_ELBOW, j::L_WRIST, 0.04),
+    (j::R_ELBOW, j::R_WRIST, 0.04),
+    (j::L_WRIST, j::L_HAND, 0.045),
+    (j::R_WRIST, j::R_HAND, 0.045),
+];
 
 /// Why the generator failed.
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +83,8 @@ pub struct Config {
     pub first_subject: u32,
     pub fps: f32,
     pub format: OutFormat,
+    /// Which randomisation families (lighting, clothing patterns, backgrounds).
+    pub style: Style,
 }
 
 /// Per-frame facts besides the image and ground truth.
@@ -79,9 +102,9 @@ struct ClipState {
     clip: Clip,
     scene: Scene,
     sensor: Sensor,
-    to_light_in_world: Vec3,
-    diffuse: f32,
-    ambient: f32,
+    rig: LightRig,
+    jitter: MountJitter,
+    near: Option<NearThing>,
     /// The hand holding the scene's object (SMPL joint 22 or 23).
     held_hand: usize,
     rest_joints_m: [Vec3; NUM_JOINTS],
@@ -100,6 +123,7 @@ pub struct Generator<'a> {
     theta2: Vec<f32>,
     canvas: Canvas,
     scratch: MeshScratch,
+    sensor_scratch: SensorScratch,
     params: RasterParams,
     faces: Vec<[u32; 3]>,
     dominant: Vec<u8>,
@@ -180,6 +204,7 @@ impl<'a> Generator<'a> {
             theta2,
             canvas: Canvas::new(width, height),
             scratch: MeshScratch::new(nv),
+            sensor_scratch: SensorScratch::new(width, height),
             params: RasterParams {
                 near_m: 0.03,
                 max_extent_px: (width.max(height) / 3) as f32,
@@ -223,11 +248,15 @@ impl<'a> Generator<'a> {
     /// Start the clip of run-local subject `k` (`frames` frames long).
     pub fn start_clip(&mut self, k: u32, frames: u32) -> Result<(), SynthError> {
         let index = self.cfg.first_subject + k;
-        let subject = Subject::new(self.cfg.split, index);
+        let subject = Subject::new(self.cfg.split, index, self.cfg.style);
         let seed = derive(
-            self.cfg.seed,
-            0x5EED_0000 + self.cfg.split.code(),
-            u64::from(index),
+            derive(
+                self.cfg.seed,
+                0x5EED_0000 + self.cfg.split.code(),
+                u64::from(index),
+            ),
+            0x57_11E,
+            self.cfg.style.code(),
         );
         let clip = Clip::new(Pcg32::new(derive(seed, 1, 0)));
 
@@ -242,23 +271,26 @@ impl<'a> Generator<'a> {
             }
             self.path.push(s.path_xz_m);
         }
-        let scene = Scene::draw(&mut Pcg32::new(derive(seed, 2, 0)), &self.path, heading0);
+        let scene = Scene::draw(
+            &mut Pcg32::new(derive(seed, 2, 0)),
+            &self.path,
+            heading0,
+            self.cfg.style,
+        );
         let mut lrng = Pcg32::new(derive(seed, 3, 0));
         let sensor = Sensor::draw(&mut lrng);
-        let elevation = lrng.range(25.0f32, 85.0).to_radians();
-        let azimuth = lrng.range(0.0, core::f32::consts::TAU);
-        let to_light_in_world = Vec3::new(
-            elevation.cos() * azimuth.cos(),
-            elevation.sin(),
-            elevation.cos() * azimuth.sin(),
-        );
-        let diffuse = lrng.range(0.45, 0.85);
-        let ambient = lrng.range(0.3, 0.55);
+        let rig = LightRig::draw(&mut lrng, self.cfg.style);
         let held_hand = if lrng.chance(0.5) {
             j::L_HAND
         } else {
             j::R_HAND
         };
+        let jitter = MountJitter::draw(&mut lrng);
+        let near = NearThing::draw(
+            &mut lrng,
+            frames as f32 / self.cfg.fps,
+            self.calib.lens.max_theta_rad() as f32,
+        );
 
         // The subject's rest mesh, for clothing.
         let rot = [Mat3::IDENTITY; NUM_JOINTS];
@@ -290,14 +322,26 @@ impl<'a> Generator<'a> {
             clip,
             scene,
             sensor,
-            to_light_in_world,
-            diffuse,
-            ambient,
+            rig,
+            jitter,
+            near,
             held_hand,
             rest_joints_m,
             seed,
         });
         Ok(())
+    }
+
+    /// The sensor settings of the current clip.
+    #[allow(dead_code)] // API for tests and benches
+    pub fn sensor(&self) -> Option<&Sensor> {
+        self.state.as_ref().map(|s| &s.sensor)
+    }
+
+    /// Whether the current clip has a near occluder.
+    #[allow(dead_code)] // API for tests and benches
+    pub fn has_near_thing(&self) -> bool {
+        self.state.as_ref().is_some_and(|s| s.near.is_some())
     }
 
     /// The subject of the current clip.
@@ -343,8 +387,10 @@ impl<'a> Generator<'a> {
                 source,
             })?;
 
-        // The camera: cam_from_model from the posed head frame and the mount.
-        let head_from_cam = st.subject.mount.head_from_cam();
+        // The camera: cam_from_model from the posed head frame and this frame's mount
+        // (the subject's, jittered).
+        let mount = st.jitter.apply(&st.subject.mount, t_s);
+        let head_from_cam = mount.head_from_cam();
         let model_from_cam = frames_model[HEAD_JOINT] * head_from_cam;
         let cam_from_model = model_from_cam.inverse();
         let r_cm = Mat3::from(cam_from_model.matrix3);
@@ -407,12 +453,29 @@ impl<'a> Generator<'a> {
             (world_from_model * frames_model[st.held_hand] * local).inverse()
         });
 
-        // Draw: body first, then the scene where it is nearer.
-        let light = Light {
-            to_light_in_cam: r_cm * st.to_light_in_world,
-            diffuse: st.diffuse,
-            ambient: st.ambient,
-        };
+        // The key light's shadow of the body on the floor.
+        let mut shadows = [Capsule::default(); SHADOW_SEGMENTS.len()];
+        let mut n_shadows = 0;
+        if st.rig.key_from_above() {
+            let l = st.rig.key_dir;
+            let on_floor = |p: Vec3| {
+                let q = p + offset;
+                let k = q.y.max(0.0) / l.y;
+                Vec2::new(q.x - l.x * k, q.z - l.z * k)
+            };
+            for (a, b, r) in SHADOW_SEGMENTS {
+                shadows[n_shadows] = Capsule::new(
+                    on_floor(joints_model[a]),
+                    on_floor(joints_model[b]),
+                    r,
+                    st.rig.shadow_soft_m,
+                );
+                n_shadows += 1;
+            }
+        }
+
+        // Draw: body first, then the scene where it is nearer, then anything at the lens.
+        let light = Light::from_rig(&st.rig, r_cm);
         self.canvas.clear();
         let stats = draw_mesh(
             &mut self.canvas,
@@ -426,20 +489,29 @@ impl<'a> Generator<'a> {
         );
         let view = FrameView {
             cam_from_world,
-            to_light_in_world: st.to_light_in_world,
-            diffuse: st.diffuse,
-            ambient: st.ambient,
+            light: Light::from_rig(&st.rig, Mat3::IDENTITY),
             blobs: &blobs,
+            shadows: &shadows[..n_shadows],
+            shadow_strength: st.rig.shadow_strength,
             held_from_world,
         };
         st.scene
             .render(&self.rays, &view, &mut self.canvas, &mut self.box_masks);
+        if let Some(spheres) = st
+            .near
+            .as_ref()
+            .and_then(|n| n.at(t_s, self.calib.lens.max_theta_rad() as f32))
+        {
+            let colour = st.near.map(|n| n.colour).unwrap_or([0.0; 3]);
+            render_near(&self.rays, &spheres, colour, &light, &mut self.canvas);
+        }
         let mut nrng = Pcg32::new(derive(st.seed, 4, u64::from(frame_in_clip)));
         st.sensor.expose(
-            &self.canvas.rgb,
+            &mut self.canvas.rgb,
             &self.rays,
             &self.theta2,
             &mut nrng,
+            &mut self.sensor_scratch,
             &mut self.rgb8,
         );
         convert(&self.rgb8, self.width, self.cfg.format, &mut self.out);
@@ -474,7 +546,7 @@ impl<'a> Generator<'a> {
         }
         gt.in_image = in_image;
         gt.visible = in_image;
-        let cfh = st.subject.mount.cam_from_head();
+        let cfh = mount.cam_from_head();
         let m = Mat3::from(cfh.matrix3);
         for (r, row) in gt.cam_from_head.iter_mut().enumerate() {
             let rr = m.row(r);

@@ -8,6 +8,7 @@
 //! - [`raster`]: the z-buffered triangle rasteriser through a nonlinear lens.
 //! - [`scene`]: the room, clutter, a table and a held object, ray cast per pixel.
 //! - [`camera`]: the renderer's fast lens path and the sensor (noise, formats).
+//! - [`style`]: the randomisation families (`--style train` / `heldout`) and the lights.
 //! - [`generator`]: ties them together frame by frame and fills the ground truth.
 //! - [`tensors`]: the training tensors (`images.npy`, `labels.npz`, `meta.json`).
 //!
@@ -21,4 +22,5 @@ pub mod pose;
 pub mod raster;
 pub mod rng;
 pub mod scene;
+pub mod style;
 pub mod tensors;

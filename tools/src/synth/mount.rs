@@ -44,6 +44,69 @@ pub const MOUNT_RANGES: MountRanges = MountRanges {
     roll_deg: (-5.0, 5.0),
 };
 
+/// How the headset sits differently from its calibration: a per-clip offset (it was
+/// put on a little differently) plus a smooth per-frame wobble (it bounces), both in the
+/// mount's own parameters. The jittered mount is what renders the frame and what the
+/// frame's ground truth records.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MountJitter {
+    /// Offsets of forward, up, lateral (m), pitch, yaw, roll (rad).
+    pub offset: [f32; 6],
+    /// Wobble amplitude, frequency (Hz) and phase per parameter.
+    pub amp: [f32; 6],
+    pub freq_hz: [f32; 6],
+    pub phase_rad: [f32; 6],
+}
+
+/// Offsets: up to this much per translation axis (m) and rotation axis (degrees).
+pub const JITTER_OFFSET_M: f32 = 0.008;
+pub const JITTER_OFFSET_DEG: f32 = 3.0;
+/// Wobble amplitudes: up to this much (m, degrees).
+pub const JITTER_WOBBLE_M: f32 = 0.002;
+pub const JITTER_WOBBLE_DEG: f32 = 0.8;
+
+impl MountJitter {
+    pub const NONE: MountJitter = MountJitter {
+        offset: [0.0; 6],
+        amp: [0.0; 6],
+        freq_hz: [0.0; 6],
+        phase_rad: [0.0; 6],
+    };
+
+    pub fn draw(rng: &mut Pcg32) -> Self {
+        let mut j = Self::NONE;
+        for k in 0..6 {
+            let (off, wob) = if k < 3 {
+                (JITTER_OFFSET_M, JITTER_WOBBLE_M)
+            } else {
+                (JITTER_OFFSET_DEG.to_radians(), JITTER_WOBBLE_DEG.to_radians())
+            };
+            j.offset[k] = rng.range(-off, off);
+            j.amp[k] = rng.range(0.0, wob);
+            j.freq_hz[k] = rng.range(0.5, 3.0);
+            j.phase_rad[k] = rng.range(0.0, core::f32::consts::TAU);
+        }
+        j
+    }
+
+    /// `m` jittered at `t_s` seconds into the clip.
+    pub fn apply(&self, m: &Mount, t_s: f32) -> Mount {
+        let d = |k: usize| {
+            self.offset[k]
+                + self.amp[k]
+                    * (core::f32::consts::TAU * self.freq_hz[k] * t_s + self.phase_rad[k]).sin()
+        };
+        Mount {
+            forward_m: m.forward_m + d(0),
+            up_m: m.up_m + d(1),
+            lateral_m: m.lateral_m + d(2),
+            pitch_down_rad: m.pitch_down_rad + d(3),
+            yaw_rad: m.yaw_rad + d(4),
+            roll_rad: m.roll_rad + d(5),
+        }
+    }
+}
+
 impl Mount {
     /// Draw a mount within `r`.
     pub fn draw(rng: &mut Pcg32, r: &MountRanges) -> Self {
@@ -102,5 +165,26 @@ mod tests {
         assert!((h.transform_point3(Vec3::ZERO) - Vec3::new(0.0, 0.05, 0.1)).length() < 1e-6);
         let round = m.cam_from_head() * h;
         assert!(round.matrix3.abs_diff_eq(glam::Mat3A::IDENTITY, 1e-6));
+    }
+
+    #[test]
+    fn jitter_stays_within_a_few_degrees_and_a_centimetre() {
+        let m = Mount::draw(&mut Pcg32::new(1), &MOUNT_RANGES);
+        let mut rng = Pcg32::new(2);
+        let mut moved = false;
+        for _ in 0..200 {
+            let j = MountJitter::draw(&mut rng);
+            for f in 0..60 {
+                let q = j.apply(&m, f as f32 / 30.0);
+                let dt = Vec3::new(q.forward_m - m.forward_m, q.up_m - m.up_m, q.lateral_m - m.lateral_m);
+                assert!(dt.abs().max_element() <= JITTER_OFFSET_M + JITTER_WOBBLE_M + 1e-6);
+                for (a, b) in [(q.pitch_down_rad, m.pitch_down_rad), (q.yaw_rad, m.yaw_rad), (q.roll_rad, m.roll_rad)] {
+                    assert!((a - b).abs().to_degrees() <= JITTER_OFFSET_DEG + JITTER_WOBBLE_DEG + 1e-4);
+                }
+                moved |= dt.length() > 0.005;
+            }
+        }
+        assert!(moved);
+        assert_eq!(MountJitter::NONE.apply(&m, 1.0), m);
     }
 }

@@ -110,10 +110,15 @@ pub enum Activity {
     HandsToFace,
     /// Leaning back and looking up: the legs leave the view.
     LookUp,
+    /// Looking down at the hands held in front of the belly (a phone, a tool).
+    LookAtHands,
+    /// One hand raised in front of the face, close to the lens (waving at it,
+    /// adjusting the headset).
+    HandNearLens,
 }
 
 impl Activity {
-    pub const ALL: [Activity; 9] = [
+    pub const ALL: [Activity; 11] = [
         Activity::Stand,
         Activity::Walk,
         Activity::Sit,
@@ -123,9 +128,11 @@ impl Activity {
         Activity::ArmsCrossed,
         Activity::HandsToFace,
         Activity::LookUp,
+        Activity::LookAtHands,
+        Activity::HandNearLens,
     ];
     /// Relative frequencies of the activities (documented in `docs/synth.md`).
-    pub const WEIGHTS: [f32; 9] = [1.0, 1.5, 1.0, 0.6, 0.7, 1.0, 0.5, 0.6, 0.5];
+    pub const WEIGHTS: [f32; 11] = [1.0, 1.5, 1.0, 0.6, 0.7, 1.0, 0.5, 0.6, 0.5, 0.8, 0.45];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -138,6 +145,8 @@ impl Activity {
             Activity::ArmsCrossed => "arms_crossed",
             Activity::HandsToFace => "hands_to_face",
             Activity::LookUp => "look_up",
+            Activity::LookAtHands => "look_at_hands",
+            Activity::HandNearLens => "hand_near_lens",
         }
     }
 }
@@ -157,6 +166,8 @@ struct Segment {
     right: bool,
     /// Both arms (reach, hands to face).
     both: bool,
+    /// Head roll (tilt towards a shoulder) for the segment, radians.
+    roll_rad: f32,
 }
 
 /// A smooth wobble: two sinusoids per joint axis.
@@ -332,6 +343,7 @@ fn draw_segment(rng: &mut Pcg32, start_s: f32, prev: Option<Activity>) -> Segmen
         s,
         right: rng.chance(0.5),
         both: rng.chance(0.35),
+        roll_rad: rng.range(-18.0f32, 18.0).to_radians(),
     }
 }
 
@@ -403,8 +415,8 @@ fn spine(a: &mut Angles, fwd: f32, twist: f32, side: f32) {
 }
 
 fn head(a: &mut Angles, down: f32, yaw: f32) {
-    a[j::NECK] = [down * 0.5, yaw * 0.5, 0.0];
-    a[j::HEAD] = [down * 0.5, yaw * 0.5, 0.0];
+    a[j::NECK] = [down * 0.5, yaw * 0.5, a[j::NECK][2]];
+    a[j::HEAD] = [down * 0.5, yaw * 0.5, a[j::HEAD][2]];
 }
 
 /// The segment's pose at `t_s` (before noise and limits).
@@ -430,7 +442,10 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
         0.0,
     );
     set_arm(&mut a, true, sh, el);
-    head(&mut a, deg(-5.0, 20.0, s[6]), deg(-20.0, 20.0, s[7]));
+    // Head roll, split over neck and head; then the default gaze (-15 up to 35 down).
+    a[j::NECK][2] = 0.4 * seg.roll_rad;
+    a[j::HEAD][2] = 0.6 * seg.roll_rad;
+    head(&mut a, deg(-15.0, 35.0, s[6]), deg(-20.0, 20.0, s[7]));
 
     match seg.activity {
         Activity::Stand => {
@@ -657,6 +672,32 @@ fn activity_angles(seg: &Segment, t_s: f32, gait_rad: f32) -> Angles {
             }
             head(&mut a, deg(0.0, 25.0, s[1]), 0.15 * slow(3));
         }
+        Activity::LookAtHands => {
+            // Both hands in front of the belly or chest, the head well down.
+            let lower = deg(72.0, 88.0, s[8]);
+            let fwd = deg(25.0, 60.0, s[9]);
+            let elbow = deg(65.0, 110.0, s[10]);
+            let (sh, el) = arm(lower, fwd, elbow, deg(15.0, 45.0, s[11]));
+            set_arm(&mut a, false, sh, el);
+            let (sh, el) = arm(
+                lower + deg(-6.0, 6.0, s[0]),
+                fwd + deg(-10.0, 10.0, s[1]),
+                elbow + deg(-15.0, 15.0, s[2]),
+                deg(15.0, 45.0, s[3]),
+            );
+            set_arm(&mut a, true, sh, el);
+            spine(&mut a, deg(0.0, 15.0, s[4]), 0.0, 0.0);
+            head(&mut a, deg(45.0, 85.0, s[5]) + 0.08 * slow(1), 0.15 * slow(2));
+        }
+        Activity::HandNearLens => {
+            // The hand comes up in front of the face, about 15-40 cm below the lens.
+            let lower = deg(65.0, 95.0, s[8]) + 0.05 * slow(0);
+            let fwd = deg(80.0, 120.0, s[9]) + 0.08 * slow(1);
+            let elbow = deg(45.0, 110.0, s[10]) + 0.1 * slow(3);
+            let (sh, el) = arm(lower, fwd, elbow, deg(0.0, 40.0, s[11]));
+            set_arm(&mut a, seg.right, sh, el);
+            head(&mut a, deg(0.0, 40.0, s[4]), 0.15 * slow(2));
+        }
         Activity::LookUp => {
             a[j::PELVIS] = [deg(-8.0, 0.0, s[8]), 0.0, 0.0];
             spine(&mut a, deg(-20.0, -5.0, s[9]), 0.0, 0.0);
@@ -710,8 +751,8 @@ mod tests {
     fn poses_stay_within_limits_and_are_smooth() {
         let mut clip = Clip::new(Pcg32::new(3));
         let mut prev: Option<Angles> = None;
-        let mut seen = [false; 9];
-        for f in 0..30 * 120 {
+        let mut seen = [false; Activity::ALL.len()];
+        for f in 0..30 * 240 {
             let p = clip.sample(f as f32 / 30.0);
             seen[Activity::ALL.iter().position(|a| *a == p.activity).unwrap()] = true;
             for jn in 0..NUM_JOINTS {
@@ -734,7 +775,7 @@ mod tests {
         }
         assert!(
             seen.iter().all(|s| *s),
-            "every activity appears in 2 minutes: {seen:?}"
+            "every activity appears in 4 minutes: {seen:?}"
         );
     }
 

@@ -13,8 +13,9 @@
 //!   range), degenerate ones and ones wider than `max_extent_px`.
 //! - Pixels: pixel `(i, j)` is covered when its centre `(i + 0.5, j + 0.5)` is inside
 //!   the triangle (edges inclusive; ties in depth keep the earlier triangle).
-//! - Shading: the per-vertex albedo is interpolated (Gouraud) and lit with flat Lambert
-//!   (face normal) plus ambient.
+//! - Shading: the per-vertex albedo is interpolated (Gouraud) and lit per face (flat,
+//!   the face normal) by [`Light`]: coloured ambient, a wrapped key light, a fill light,
+//!   plus a Blinn-Phong highlight added on top.
 //! - Deterministic: one thread, triangles in index order. No allocation per call: the
 //!   caller owns the [`Canvas`] and the [`MeshScratch`].
 
@@ -52,19 +53,100 @@ impl Canvas {
     }
 }
 
-/// A directional light plus ambient, in the camera frame.
+/// Two directional lights (key and fill, coloured), coloured ambient, a wrapped
+/// diffuse term and a Blinn-Phong highlight, all in one frame (the camera's for the
+/// body). Colours are multipliers of the 0-255 albedo (diffuse) or 0-255 additions
+/// (specular).
 #[derive(Clone, Copy, Debug)]
 pub struct Light {
-    /// Unit vector from surfaces towards the light.
-    pub to_light_in_cam: Vec3,
-    pub diffuse: f32,
-    pub ambient: f32,
+    /// Unit vector from surfaces towards the key light.
+    pub key_dir: Vec3,
+    pub key_rgb: [f32; 3],
+    pub fill_dir: Vec3,
+    pub fill_rgb: [f32; 3],
+    pub ambient_rgb: [f32; 3],
+    /// `max(0, (n.l + wrap) / (1 + wrap))` for the key: 0 gives Lambert's hard
+    /// terminator, larger values a softer one.
+    pub wrap: f32,
+    pub spec_rgb: [f32; 3],
+    pub shininess: u32,
 }
 
 impl Light {
+    /// One white light and grey ambient (tests).
+    #[allow(dead_code)] // tests and benches
+    pub fn simple(to_light: Vec3, diffuse: f32, ambient: f32) -> Self {
+        Self {
+            key_dir: to_light,
+            key_rgb: [diffuse; 3],
+            fill_dir: Vec3::Y,
+            fill_rgb: [0.0; 3],
+            ambient_rgb: [ambient; 3],
+            wrap: 0.0,
+            spec_rgb: [0.0; 3],
+            shininess: 1,
+        }
+    }
+
+    /// The rig of `super::style::LightRig` with its directions rotated by `rot`
+    /// (world to the frame of the normals).
+    pub fn from_rig(rig: &super::style::LightRig, rot: glam::Mat3) -> Self {
+        Self {
+            key_dir: rot * rig.key_dir,
+            key_rgb: rig.key_rgb,
+            fill_dir: rot * rig.fill_dir,
+            fill_rgb: rig.fill_rgb,
+            ambient_rgb: rig.ambient_rgb,
+            wrap: rig.wrap,
+            spec_rgb: rig.spec_rgb,
+            shininess: rig.shininess,
+        }
+    }
+
+    /// The key light's diffuse factor for a unit normal.
     #[inline]
-    pub fn shade(&self, unit_normal: Vec3) -> f32 {
-        self.ambient + self.diffuse * unit_normal.dot(self.to_light_in_cam).max(0.0)
+    pub fn key_term(&self, unit_normal: Vec3) -> f32 {
+        ((unit_normal.dot(self.key_dir) + self.wrap) / (1.0 + self.wrap)).max(0.0)
+    }
+
+    /// Ambient and fill (everything but the key) for a unit normal.
+    #[inline]
+    pub fn base_rgb(&self, unit_normal: Vec3) -> [f32; 3] {
+        let f = unit_normal.dot(self.fill_dir).max(0.0);
+        [
+            self.ambient_rgb[0] + self.fill_rgb[0] * f,
+            self.ambient_rgb[1] + self.fill_rgb[1] * f,
+            self.ambient_rgb[2] + self.fill_rgb[2] * f,
+        ]
+    }
+
+    /// The diffuse multiplier of the albedo for a unit normal.
+    #[inline]
+    pub fn shade(&self, unit_normal: Vec3) -> [f32; 3] {
+        let k = self.key_term(unit_normal);
+        let b = self.base_rgb(unit_normal);
+        [
+            b[0] + self.key_rgb[0] * k,
+            b[1] + self.key_rgb[1] * k,
+            b[2] + self.key_rgb[2] * k,
+        ]
+    }
+
+    /// The highlight (0-255 units, added) for a unit normal seen along `to_eye` (unit).
+    #[inline]
+    pub fn specular(&self, unit_normal: Vec3, to_eye: Vec3) -> [f32; 3] {
+        if self.spec_rgb == [0.0; 3] || unit_normal.dot(self.key_dir) <= 0.0 {
+            return [0.0; 3];
+        }
+        let h = (self.key_dir + to_eye).normalize_or_zero();
+        let mut x = unit_normal.dot(h).max(0.0);
+        // x^shininess for a power of two by squaring.
+        let mut p = self.shininess.max(1);
+        while p > 1 {
+            x *= x;
+            p >>= 1;
+        }
+        [self.spec_rgb[0] * x, self.spec_rgb[1] * x, self.spec_rgb[2] * x]
     }
 }
 
@@ -193,7 +275,9 @@ pub fn draw_mesh<P: Projector + ?Sized>(
             area = -area;
         }
         st.drawn += 1;
-        let shade = light.shade(nrm.normalize_or_zero());
+        let unit_n = nrm.normalize_or_zero();
+        let shade = light.shade(unit_n);
+        let spec = light.specular(unit_n, -p0.normalize_or_zero());
         let inv_area = 1.0 / area;
         // Edge functions at the first pixel centre and their steps.
         let p_start = Vec2::new(x_lo as f32 + 0.5, y_lo as f32 + 0.5);
@@ -217,7 +301,8 @@ pub fn draw_mesh<P: Projector + ?Sized>(
                         if depth < *zb {
                             *zb = depth;
                             for k in 0..3 {
-                                px[k] = (b0 * ca[k] + b1 * cb[k] + b2 * cc[k]) * shade;
+                                px[k] =
+                                    (b0 * ca[k] + b1 * cb[k] + b2 * cc[k]) * shade[k] + spec[k];
                             }
                             st.pixels += 1;
                         }
@@ -270,9 +355,14 @@ mod tests {
     }
 
     const LIGHT: Light = Light {
-        to_light_in_cam: Vec3::new(0.0, 0.0, -1.0),
-        diffuse: 0.5,
-        ambient: 0.5,
+        key_dir: Vec3::new(0.0, 0.0, -1.0),
+        key_rgb: [0.5; 3],
+        fill_dir: Vec3::Y,
+        fill_rgb: [0.0; 3],
+        ambient_rgb: [0.5; 3],
+        wrap: 0.0,
+        spec_rgb: [0.0; 3],
+        shininess: 1,
     };
     const PARAMS: RasterParams = RasterParams {
         near_m: 0.01,
