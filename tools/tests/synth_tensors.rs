@@ -194,7 +194,7 @@ fn tensors_equal_the_runtime_remap_of_the_recording_heldout_lens_yuyv() {
     check_case(
         "heldout",
         "calib/heldout_lens.toml",
-        &["--format", "yuyv", "--split", "test"],
+        &["--format", "yuyv", "--style", "heldout", "--split", "test"],
         4,
     );
 }

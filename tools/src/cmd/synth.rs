@@ -24,6 +24,7 @@ use crate::synth::camera::default_calibration_toml;
 use crate::synth::camera::OutFormat;
 use crate::synth::generator::{Config, Generator};
 use crate::synth::pose::Activity;
+use crate::synth::style::Style;
 use crate::synth::tensors::TensorWriter;
 
 /// Version of the generator's output for a given set of arguments; bumped whenever the
@@ -65,6 +66,10 @@ pub struct Args {
     /// Which population the subjects come from.
     #[arg(long, value_enum, default_value_t = Split::Train)]
     pub split: Split,
+    /// Which randomisation families to draw from: `train`, or `heldout` (lighting,
+    /// clothing-pattern and background families that `train` never draws).
+    #[arg(long, value_enum, default_value_t = Style::Train)]
+    pub style: Style,
     /// Number of subjects (one clip each); default one per 90 frames.
     #[arg(long)]
     pub subjects: Option<u32>,
@@ -357,6 +362,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         first_subject: a.first_subject,
         fps: a.fps,
         format: a.format,
+        style: a.style,
     };
     let mut gen =
         Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
@@ -407,6 +413,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 .with_meta("synth_version", SYNTH_VERSION.to_string())
                 .with_meta("synth_seed", a.seed.to_string())
                 .with_meta("split", a.split.name())
+                .with_meta("style", a.style.name())
                 .with_meta("subjects", subjects.to_string())
                 .with_meta("first_subject", a.first_subject.to_string())
                 .with_meta("fps", format!("{}", a.fps))
@@ -494,7 +501,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "lens": lens_json(&calib)?,
             "calibration_fingerprint": format!("{:#018x}", calib.fingerprint()),
             "remap": t.remap_what,
-            "style": "train",
+            "style": a.style.name(),
             "seed": a.seed,
             "fps": a.fps,
             "format": a.format.name(),
@@ -523,11 +530,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             None => "no recording".to_string(),
         };
         eprintln!(
-            "f2m synth: {} frames ({}x{} {}) of {} {} subjects in {:.2} s ({:.0} frames/s) -> {}",
+            "f2m synth: {} frames ({}x{} {}, style {}) of {} {} subjects in {:.2} s ({:.0} frames/s) -> {}",
             global,
             w,
             h,
             a.format.name(),
+            a.style.name(),
             subjects,
             a.split.name(),
             render_s,
