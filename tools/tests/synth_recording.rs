@@ -222,3 +222,57 @@ fn grey_and_yuyv_frames_decode() {
         assert!(rgb.iter().any(|&v| v > 40));
     }
 }
+
+#[test]
+fn heldout_style_renders_the_same_ground_truth_in_another_look() {
+    let args = [
+        "--frames", "24", "--subjects", "4", "--seed", "11", "--size", "96x96", "--split", "test",
+    ];
+    let (a, b) = (tmp("style_train.f2mrec"), tmp("style_heldout.f2mrec"));
+    synth(&a, &args);
+    let mut held_args = args.to_vec();
+    held_args.extend(["--style", "heldout"]);
+    synth(&b, &held_args);
+    let (mut ra, mut rb) = (Reader::open(&a).unwrap(), Reader::open(&b).unwrap());
+    assert_eq!(rb.header().meta("style"), Some("heldout"));
+    assert_eq!(ra.frame_count(), rb.frame_count());
+    let (mut bufa, mut bufb) = (Vec::new(), Vec::new());
+    let mut diff_sum = 0.0f64;
+    let mut n = 0usize;
+    for i in 0..ra.frame_count() {
+        let fa = ra.read_frame(i, &mut bufa).unwrap();
+        let fb = rb.read_frame(i, &mut bufb).unwrap();
+        let (ga, gb) = (fa.ground_truth.unwrap(), fb.ground_truth.unwrap());
+        assert_eq!(ga.subject_id, gb.subject_id);
+        assert_eq!(ga.betas, gb.betas, "frame {i}");
+        assert_eq!(ga.pose_axis_angle, gb.pose_axis_angle, "frame {i}");
+        assert_eq!(ga.transl_m, gb.transl_m, "frame {i}");
+        assert_eq!(ga.cam_from_head, gb.cam_from_head, "frame {i}: the jittered mount");
+        for (x, y) in fa.payload.iter().zip(fb.payload.iter()) {
+            diff_sum += (f64::from(*x) - f64::from(*y)).abs();
+            n += 1;
+        }
+    }
+    let mean = diff_sum / n as f64;
+    assert!(mean > 15.0, "the two styles look alike: mean |difference| {mean:.1} levels");
+}
+
+#[test]
+fn the_mount_moves_from_frame_to_frame_around_the_subjects() {
+    let out = tmp("jitter.f2mrec");
+    synth(&out, &["--frames", "30", "--subjects", "1", "--seed", "2", "--size", "64x64"]);
+    let mut rec = Reader::open(&out).unwrap();
+    let mut buf = Vec::new();
+    let t = |i: u32, rec: &mut Reader, buf: &mut Vec<u8>| {
+        let c = rec.read_frame(i, buf).unwrap().ground_truth.unwrap().cam_from_head;
+        Vec3::new(c[0][3], c[1][3], c[2][3])
+    };
+    let first = t(0, &mut rec, &mut buf);
+    let mut moved = 0.0f32;
+    for i in 1..30 {
+        let p = t(i, &mut rec, &mut buf);
+        moved = moved.max((p - first).length());
+        assert!((p - first).length() < 0.01, "frame {i}: the mount wobbles by millimetres, not {:?}", p - first);
+    }
+    assert!(moved > 1e-5, "the mount never moved");
+}

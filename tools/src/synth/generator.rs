@@ -5,9 +5,11 @@
 //!   per subject (subject `k` gets frames `k*N/K .. (k+1)*N/K`), so a subject's frames
 //!   form a smooth sequence at `fps`. Subject `k` of a run is the population member
 //!   `first_subject + k` of the split (see [`super::appearance`]).
-//! - Everything random comes from streams derived from `(seed, split, subject)`; the
-//!   output depends on nothing else (no threads, no hash maps, no clocks), so equal
-//!   arguments give byte-identical recordings.
+//! - Everything random comes from streams derived from `(seed, split, subject)` and,
+//!   for what only changes the look (scene, lights, sensor, noise, clothing), the style;
+//!   the output depends on nothing else (no threads, no hash maps, no clocks), so equal
+//!   arguments give byte-identical recordings, and the two styles give the same ground
+//!   truth (pose, shape, jittered mount) in a different look.
 //! - Per frame, in this order: the pose prior gives the world pose; the joint decoder's
 //!   forward kinematics give the head frame; the mount gives `cam_from_model =
 //!   (model_from_head * head_from_cam)^-1`; the ground truth is re-expressed in the
@@ -249,19 +251,20 @@ impl<'a> Generator<'a> {
     pub fn start_clip(&mut self, k: u32, frames: u32) -> Result<(), SynthError> {
         let index = self.cfg.first_subject + k;
         let subject = Subject::new(self.cfg.split, index, self.cfg.style);
-        let seed = derive(
-            derive(
-                self.cfg.seed,
-                0x5EED_0000 + self.cfg.split.code(),
-                u64::from(index),
-            ),
-            0x57_11E,
-            self.cfg.style.code(),
+        // Motion and mount jitter (the ground truth) come from `base`, everything that
+        // only changes the look from `seed`, which also depends on the style: the two
+        // styles render the same frames' ground truth in a different look.
+        let base = derive(
+            self.cfg.seed,
+            0x5EED_0000 + self.cfg.split.code(),
+            u64::from(index),
         );
-        let clip = Clip::new(Pcg32::new(derive(seed, 1, 0)));
+        let seed = derive(base, 0x57_11E, self.cfg.style.code());
+        let clip = Clip::new(Pcg32::new(derive(base, 1, 0)));
+        let jitter = MountJitter::draw(&mut Pcg32::new(derive(base, 5, 0)));
 
         // Pre-roll the motion for the walked path, so the room fits around it.
-        let mut pre = Clip::new(Pcg32::new(derive(seed, 1, 0)));
+        let mut pre = Clip::new(Pcg32::new(derive(base, 1, 0)));
         self.path.clear();
         let mut heading0 = 0.0;
         for f in 0..frames.max(1) {
@@ -285,7 +288,6 @@ impl<'a> Generator<'a> {
         } else {
             j::R_HAND
         };
-        let jitter = MountJitter::draw(&mut lrng);
         let near = NearThing::draw(
             &mut lrng,
             frames as f32 / self.cfg.fps,
