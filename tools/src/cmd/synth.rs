@@ -29,7 +29,7 @@ use crate::synth::tensors::TensorWriter;
 
 /// Version of the generator's output for a given set of arguments; bumped whenever the
 /// same arguments would produce different bytes.
-pub const SYNTH_VERSION: u32 = 1;
+pub const SYNTH_VERSION: u32 = 2;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
