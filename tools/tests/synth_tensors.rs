@@ -212,6 +212,9 @@ fn tensors_without_a_recording_are_deterministic_and_model_geometry_matches_tabl
         tables.to_str().unwrap(),
     ]);
     let (a, b, c) = (tmp("det_a"), tmp("det_b"), tmp("det_c"));
+    // A previous set in the directory is replaced, its meta.json included.
+    std::fs::create_dir_all(&c).unwrap();
+    std::fs::write(c.join("meta.json"), "{\"n\": 999}").unwrap();
     let base = ["synth", "--quiet", "--lens", "calib/train_kb_185.toml", "--frames", "3", "--seed", "9"];
     for (dir, src) in [(&a, ["--tables", tables.to_str().unwrap()]), (&b, ["--tables", tables.to_str().unwrap()]), (&c, ["--model", "tests/fixtures/random_edge.onnx"])] {
         let mut args: Vec<&str> = base.to_vec();
@@ -225,6 +228,9 @@ fn tensors_without_a_recording_are_deterministic_and_model_geometry_matches_tabl
         // --model builds the same table as `f2m tables` did.
         assert!(x == std::fs::read(c.join(name)).unwrap(), "{name}: --model differs from --tables");
     }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["n"], 3);
 }
 
 #[test]

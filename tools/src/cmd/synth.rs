@@ -386,6 +386,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut tensors = match &a.train_tensors {
         Some(dir) => {
             let (remapper, spec, remap_what) = remapper(&a, &calib, layout)?;
+            // meta.json marks a complete set: drop a previous run's before overwriting
+            // its images, so an interrupted run never looks complete.
+            let stale = dir.join("meta.json");
+            if stale.exists() {
+                std::fs::remove_file(&stale)
+                    .with_context(|| format!("removing the previous {}", stale.display()))?;
+            }
             let writer = TensorWriter::create(
                 dir,
                 u64::from(a.frames),
