@@ -2,8 +2,8 @@
 (f32 and int8) and PyTorch eager, interleaved on the same inputs in one run. Writes
 `docs/performance.md` (the whole file) and `docs/performance.png`.
 
-    /work/venv/bin/python benches/peers/run.py              # from the workspace root
-    /work/venv/bin/python benches/peers/run.py --rounds 600 --warmup 40 --cpu 1
+    .venv/bin/python benches/peers/run.py              # from the workspace root
+    .venv/bin/python benches/peers/run.py --rounds 600 --warmup 40 --cpu 1
 
 Method:
 * Inputs: `--frames` frames of the demo recording (`models/demo/demo.f2mrec`) through the

@@ -28,7 +28,7 @@ single-threaded BLAS and torch; two runs write the same bytes):
    (``segment_of_bone``) and renormalised. ``posedirs`` are zeros: Anny has no pose
    correctives.
 
-Run from anywhere: ``/work/venv/bin/python models/body/convert.py`` (about 1 minute on
+Run from anywhere: ``.venv/bin/python models/body/convert.py`` (about 1 minute on
 2 cores; Anny builds its data cache under ``~/.cache/anny`` on first use, ~2 minutes
 more). Prints the figures reported in ``README.md``; ``--verify-only`` checks a file.
 """

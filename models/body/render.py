@@ -4,7 +4,7 @@ Poses the model with our own numpy LBS (``lbs`` below, the same maths as smplx's
 ``lbs``; the parity golden in ``tests/golden/smpl_parity.npz`` checks the two agree)
 and draws shaded triangles with matplotlib, orthographic, from the front-left.
 
-Run: ``/work/venv/bin/python models/body/render.py`` (after ``convert.py``).
+Run: ``.venv/bin/python models/body/render.py`` (after ``convert.py``).
 """
 
 from __future__ import annotations

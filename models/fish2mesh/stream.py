@@ -31,7 +31,7 @@ def shard_dirs(data: str, prefix: str) -> list[tuple[int, str]]:
     out = []
     for d in glob.glob(os.path.join(data, f"{prefix}_*")):
         m = re.fullmatch(rf"{re.escape(prefix)}_(\d+)", os.path.basename(d))
-        if m and os.path.isfile(os.path.join(d, "labels.npz")):
+        if m and os.path.isfile(os.path.join(d, "meta.json")):  # written last: complete
             out.append((int(m.group(1)), d))
     return sorted(out)
 

@@ -91,8 +91,10 @@ def resolve_splits(root: str, spec: str) -> list[str]:
     out = []
     for part in spec.split(","):
         hits = sorted(glob.glob(os.path.join(root, part)))
-        hits = [h for h in hits if os.path.isfile(os.path.join(h, "labels.npz"))
-                and os.path.isfile(os.path.join(h, "images.npy"))]
+        # meta.json is written last (by `f2m synth --train-tensors` and data.py): a folder
+        # without it is a shard still being written
+        hits = [h for h in hits if all(os.path.isfile(os.path.join(h, f))
+                                       for f in ("meta.json", "labels.npz", "images.npy"))]
         if not hits:
             raise FileNotFoundError(f"{root}: no split matches {part!r} (expected folders with images.npy and labels.npz)")
         out.extend(os.path.relpath(h, root) for h in hits)

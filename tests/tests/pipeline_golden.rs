@@ -16,7 +16,7 @@
 //!   (measured 7.5e-4 m); the bound is 2e-3 m. A real fault (channel order, a one-pixel
 //!   shift, a rotated EPE index) moves its joints by 0.1 m and more.
 //!
-//! Regenerate: `/work/venv/bin/python tests/peers/replay/check_replay.py --rec
+//! Regenerate: `.venv/bin/python tests/peers/replay/check_replay.py --rec
 //! tests/fixtures/replay_small.f2mrec --model tests/fixtures/<model>.onnx --write-golden
 //! tests/golden/<golden>.json`.
 

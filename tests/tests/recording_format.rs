@@ -690,14 +690,17 @@ fn fixture_matches_the_writer() {
 }
 
 /// The Python reader (`models/fish2mesh/f2mrec.py`) agrees with this writer on the
-/// fixture. Runs when a Python with numpy is found (`F2M_PYTHON`, `/work/venv`, `python3`).
+/// fixture. Runs when a Python with numpy is found (`F2M_PYTHON`, the project-local `.venv`, `python3`).
 #[test]
 fn python_reader_reads_the_fixture() {
     let root = f2m_tests::workspace_root();
     let script = root.join("tests/peers/recording/check_f2mrec.py");
     let candidates: Vec<String> = std::env::var("F2M_PYTHON")
         .into_iter()
-        .chain(["/work/venv/bin/python".to_owned(), "python3".to_owned()])
+        .chain([
+            root.join(".venv/bin/python").to_string_lossy().into_owned(),
+            "python3".to_owned(),
+        ])
         .collect();
     for py in candidates {
         let has_numpy = std::process::Command::new(&py)

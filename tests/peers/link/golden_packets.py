@@ -4,7 +4,7 @@ Packets are built with Python's `struct` (little-endian layout as PROTOCOL.md gi
 and `zlib.crc32` (CRC-32/ISO-HDLC); frames with the `cobs` package (PyPI) plus the 0x00
 delimiter. Nothing here imports the Rust code: the Rust side must produce the same bytes.
 
-Rerun: /work/venv/bin/python tests/peers/link/golden_packets.py
+Rerun: .venv/bin/python tests/peers/link/golden_packets.py
 Writes tests/golden/link_packets.json and the fuzz seed corpus
 fuzz/corpus/link_decode/seed-* (each packet alone, and one byte stream of frames with
 garbage, a cut frame and an empty frame). Deterministic: same bytes every run.

@@ -5,7 +5,7 @@ scale = trace(R K) / var1).
 
 Writes tests/golden/procrustes.json: cases of (pred, gt) 24x3 point sets with the aligned
 prediction and the PA-MPJPE, checked by tests/tests/procrustes_golden.rs.
-Run: /work/venv/bin/python tests/peers/procrustes/make_golden.py
+Run: .venv/bin/python tests/peers/procrustes/make_golden.py
 """
 import json
 import pathlib

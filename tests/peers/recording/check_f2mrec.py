@@ -4,7 +4,7 @@ Reads tests/fixtures/recording/tiny.f2mrec (written by the Rust test
 `recording_format::fixture_matches_the_writer`) and checks every field against the
 same deterministic content formula the Rust test uses; then checks torn-tail and
 flipped-byte handling on copies, and the YUYV conversion against OpenCV's golden.
-Run: /work/venv/bin/python tests/peers/recording/check_f2mrec.py  (exit 0 = pass)
+Run: .venv/bin/python tests/peers/recording/check_f2mrec.py  (exit 0 = pass)
 """
 import pathlib
 import sys

@@ -5,7 +5,7 @@ Writes, under tests/golden/:
   recording_yuyv_64x16.rgb    cv2.cvtColor(.., COLOR_YUV2RGB_YUYV), packed RGB8
   recording_mjpeg_48x32.jpg   a smooth colour image encoded by cv2.imencode (q=90, 4:2:0)
   recording_mjpeg_48x32.rgb   cv2.imdecode of that JPEG, RGB8 (libjpeg-turbo)
-Deterministic: fixed seed; rerun with `/work/venv/bin/python tests/peers/recording/make_golden.py`.
+Deterministic: fixed seed; rerun with `.venv/bin/python tests/peers/recording/make_golden.py`.
 """
 import pathlib
 

@@ -19,9 +19,9 @@ For every frame of a `.f2mrec` recording this computes, without any Rust code:
 and compares with the JSON lines ``f2m replay <rec> --model <onnx> --out <jsonl>`` wrote
 (``joints_in_cam_m``), or writes a golden file for ``tests/tests/pipeline_golden.rs``.
 
-    /work/venv/bin/python tests/peers/replay/check_replay.py --rec /tmp/x.f2mrec \
+    .venv/bin/python tests/peers/replay/check_replay.py --rec /tmp/x.f2mrec \
         --model tests/fixtures/random_edge.onnx --jsonl /tmp/x.jsonl [--tol 1e-4]
-    /work/venv/bin/python tests/peers/replay/check_replay.py \
+    .venv/bin/python tests/peers/replay/check_replay.py \
         --rec tests/fixtures/replay_small.f2mrec --model tests/fixtures/random_edge.onnx \
         --write-golden tests/golden/replay_fixture.json
 

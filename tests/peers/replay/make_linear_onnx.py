@@ -18,7 +18,7 @@ EPE index or gather order changes its output, while round-off stays ~1e-6:
 128x128, patch 8 (T = 256), fov 180 x 180, epe sphere with B = 8, C = 8; the
 `fish2mesh.epe_table` initializer `[512, 8]` is unused by any node (ARCHITECTURE.md).
 
-    /work/venv/bin/python tests/peers/replay/make_linear_onnx.py   # deterministic bytes
+    .venv/bin/python tests/peers/replay/make_linear_onnx.py   # deterministic bytes
 """
 from __future__ import annotations
 

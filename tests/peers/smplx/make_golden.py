@@ -24,7 +24,7 @@ as ``r / angle``; the numpy reference mirrors that convention so the two agree t
 round-off, and the script also prints how far an exact Rodrigues lands from smplx
 (about 1e-8 m), which is the floor any other exact implementation will see.
 
-Run: ``/work/venv/bin/python tests/peers/smplx/make_golden.py`` (a few seconds).
+Run: ``.venv/bin/python tests/peers/smplx/make_golden.py`` (a few seconds).
 """
 
 from __future__ import annotations
