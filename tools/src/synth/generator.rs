@@ -210,6 +210,7 @@ impl<'a> Generator<'a> {
             params: RasterParams {
                 near_m: 0.03,
                 max_extent_px: (width.max(height) / 3) as f32,
+                smooth: false,
             },
             faces,
             dominant,
@@ -262,6 +263,8 @@ impl<'a> Generator<'a> {
         let seed = derive(base, 0x57_11E, self.cfg.style.code());
         let clip = Clip::new(Pcg32::new(derive(base, 1, 0)));
         let jitter = MountJitter::draw(&mut Pcg32::new(derive(base, 5, 0)));
+        // Shading of the body: smooth (Gouraud) in 60% of the clips, flat otherwise.
+        self.params.smooth = Pcg32::new(derive(seed, 6, 0)).chance(0.6);
 
         // Pre-roll the motion for the walked path, so the room fits around it.
         let mut pre = Clip::new(Pcg32::new(derive(base, 1, 0)));

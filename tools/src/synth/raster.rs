@@ -13,9 +13,10 @@
 //!   range), degenerate ones and ones wider than `max_extent_px`.
 //! - Pixels: pixel `(i, j)` is covered when its centre `(i + 0.5, j + 0.5)` is inside
 //!   the triangle (edges inclusive; ties in depth keep the earlier triangle).
-//! - Shading: the per-vertex albedo is interpolated (Gouraud) and lit per face (flat,
-//!   the face normal) by [`Light`]: coloured ambient, a wrapped key light, a fill light,
-//!   plus a Blinn-Phong highlight added on top.
+//! - Shading by [`Light`] (coloured ambient, a wrapped key light, a fill light, plus a
+//!   Blinn-Phong highlight added on top): flat (the per-vertex albedo interpolated, lit
+//!   per face with the face normal) or smooth (each vertex lit with its area-weighted
+//!   normal, the lit colours interpolated: Gouraud).
 //! - Deterministic: one thread, triangles in index order. No allocation per call: the
 //!   caller owns the [`Canvas`] and the [`MeshScratch`].
 
@@ -155,6 +156,9 @@ pub struct MeshScratch {
     screen_px: Vec<Vec2>,
     dist_m: Vec<f32>,
     ok: Vec<bool>,
+    /// Smooth shading: area-weighted vertex normals and the lit vertex colours.
+    normals: Vec<Vec3>,
+    lit: Vec<[f32; 3]>,
 }
 
 impl MeshScratch {
@@ -163,6 +167,8 @@ impl MeshScratch {
             screen_px: vec![Vec2::ZERO; num_vertices],
             dist_m: vec![0.0; num_vertices],
             ok: vec![false; num_vertices],
+            normals: vec![Vec3::ZERO; num_vertices],
+            lit: vec![[0.0; 3]; num_vertices],
         }
     }
 }
@@ -184,6 +190,9 @@ pub struct DrawStats {
 pub struct RasterParams {
     pub near_m: f32,
     pub max_extent_px: f32,
+    /// Smooth shading: light each vertex with its normal (the area-weighted mean of its
+    /// faces') and interpolate the lit colours; otherwise flat, per face.
+    pub smooth: bool,
 }
 
 /// Draw a mesh into `canvas` (see the module contract).
@@ -213,6 +222,36 @@ pub fn draw_mesh<P: Projector + ?Sized>(
                 scratch.ok[i] = true;
             }
             _ => scratch.ok[i] = false,
+        }
+    }
+    if params.smooth {
+        let nrm = &mut scratch.normals[..n];
+        nrm.fill(Vec3::ZERO);
+        for f in faces {
+            let (i0, i1, i2) = (f[0] as usize, f[1] as usize, f[2] as usize);
+            if i0 >= n || i1 >= n || i2 >= n {
+                continue;
+            }
+            let (p0, p1, p2) = (
+                vertices_in_cam_m[i0],
+                vertices_in_cam_m[i1],
+                vertices_in_cam_m[i2],
+            );
+            let fn_ = (p1 - p0).cross(p2 - p0);
+            nrm[i0] += fn_;
+            nrm[i1] += fn_;
+            nrm[i2] += fn_;
+        }
+        for i in 0..n {
+            let un = nrm[i].normalize_or_zero();
+            let s = light.shade(un);
+            let sp = light.specular(un, -vertices_in_cam_m[i].normalize_or_zero());
+            let a = albedo[i];
+            scratch.lit[i] = [
+                a[0] * s[0] + sp[0],
+                a[1] * s[1] + sp[1],
+                a[2] * s[2] + sp[2],
+            ];
         }
     }
     let (w, h) = (canvas.width as i32, canvas.height as i32);
@@ -248,7 +287,8 @@ pub fn draw_mesh<P: Projector + ?Sized>(
             scratch.screen_px[i2],
         );
         let (da, mut db, mut dc) = (scratch.dist_m[i0], scratch.dist_m[i1], scratch.dist_m[i2]);
-        let (ca, mut cb, mut cc) = (albedo[i0], albedo[i1], albedo[i2]);
+        let colours: &[[f32; 3]] = if params.smooth { &scratch.lit } else { albedo };
+        let (ca, mut cb, mut cc) = (colours[i0], colours[i1], colours[i2]);
         let min = a.min(b).min(c);
         let max = a.max(b).max(c);
         if (max - min).max_element() > params.max_extent_px {
@@ -275,9 +315,12 @@ pub fn draw_mesh<P: Projector + ?Sized>(
             area = -area;
         }
         st.drawn += 1;
-        let unit_n = nrm.normalize_or_zero();
-        let shade = light.shade(unit_n);
-        let spec = light.specular(unit_n, -p0.normalize_or_zero());
+        let (shade, spec) = if params.smooth {
+            ([1.0; 3], [0.0; 3])
+        } else {
+            let unit_n = nrm.normalize_or_zero();
+            (light.shade(unit_n), light.specular(unit_n, -p0.normalize_or_zero()))
+        };
         let inv_area = 1.0 / area;
         // Edge functions at the first pixel centre and their steps.
         let p_start = Vec2::new(x_lo as f32 + 0.5, y_lo as f32 + 0.5);
@@ -367,6 +410,7 @@ mod tests {
     const PARAMS: RasterParams = RasterParams {
         near_m: 0.01,
         max_extent_px: 1000.0,
+        smooth: false,
     };
 
     #[test]
@@ -405,6 +449,45 @@ mod tests {
             &mut scratch,
         );
         assert_eq!((st.drawn, st.back), (0, 2));
+    }
+
+    #[test]
+    fn smooth_shading_of_a_plane_equals_flat_and_varies_on_a_bend() {
+        let lens = Pinhole { f: 16.0, c: 16.0 };
+        let (v, a, f) = quad(1.0, 0.25, [200.0, 100.0, 50.0]);
+        let light = Light::simple(Vec3::new(0.3, -0.2, -1.0).normalize(), 0.6, 0.3);
+        let mut c1 = Canvas::new(32, 32);
+        let mut c2 = Canvas::new(32, 32);
+        let mut scratch = MeshScratch::new(4);
+        draw_mesh(&mut c1, &lens, &PARAMS, &v, &a, &f, &light, &mut scratch);
+        let smooth = RasterParams { smooth: true, ..PARAMS };
+        draw_mesh(&mut c2, &lens, &smooth, &v, &a, &f, &light, &mut scratch);
+        for (p, q) in c1.rgb.iter().zip(c2.rgb.iter()) {
+            for k in 0..3 {
+                assert!((p[k] - q[k]).abs() < 1e-3, "{p:?} vs {q:?}");
+            }
+        }
+        // Fold the quad along its diagonal: flat shading gives two constant halves,
+        // smooth shading a gradient between the corners.
+        let mut bent = v.clone();
+        bent[1].z -= 0.2;
+        let (mut cf, mut cs) = (Canvas::new(32, 32), Canvas::new(32, 32));
+        draw_mesh(&mut cf, &lens, &PARAMS, &bent, &a, &f, &light, &mut scratch);
+        draw_mesh(&mut cs, &lens, &smooth, &bent, &a, &f, &light, &mut scratch);
+        let distinct = |c: &Canvas| {
+            let mut v: Vec<u32> = c
+                .rgb
+                .iter()
+                .zip(c.depth_m.iter())
+                .filter(|(_, d)| d.is_finite())
+                .map(|(p, _)| (p[0] * 16.0) as u32)
+                .collect();
+            v.sort_unstable();
+            v.dedup();
+            v.len()
+        };
+        assert!(distinct(&cf) <= 2, "flat: {}", distinct(&cf));
+        assert!(distinct(&cs) > 4, "smooth: {}", distinct(&cs));
     }
 
     #[test]
