@@ -1,6 +1,7 @@
 //! The world around the wearer, ray cast per pixel: a room (textured floor, walls,
-//! ceiling), boxes standing on the floor (clutter, a table with legs) and an object held
-//! in one hand.
+//! ceiling), an open space (ground plane, haze, sky) or a plain backdrop ([`Backdrop`]),
+//! boxes standing on the floor (clutter, a table with legs), an object held in one hand,
+//! and things right at the lens ([`NearThing`]).
 //!
 //! Contract:
 //! - World frame: y up, metres, the floor is `y = 0`. The room is an axis-aligned box
@@ -11,9 +12,14 @@
 //!   16 x 16 tile with a cone test against their bounding spheres.
 //! - [`Scene::render`] writes a pixel only where the scene is nearer than what the
 //!   canvas holds (depth = distance along the ray), so it composes with the body drawn
-//!   first and lets a table or a held object occlude the body.
-//! - Shading: Lambert for the same directional light as the body, plus ambient; soft
-//!   contact shadows (blobs under the pelvis and feet) darken the floor.
+//!   first and lets a table or a held object occlude the body; [`render_near`] does the
+//!   same for the near spheres, in the camera frame.
+//! - Textures ([`Texture`]) come in a training and a held-out family
+//!   ([`super::style::Style`]) and fade to their mean where a pixel covers more than
+//!   their detail.
+//! - Shading: the body's [`Light`] in the world frame; the key light's share is removed
+//!   on the floor inside the body's shadow ([`Capsule`]s projected along the key), and
+//!   soft contact shadows (blobs under the pelvis and feet) darken all light there.
 
 use glam::{Affine3A, Mat3, Vec2, Vec3, Vec3A};
 
