@@ -18,6 +18,7 @@ const OUT: EquirectSpec = EquirectSpec {
     height_px: 224,
     fov_h_deg: 180.0,
     fov_v_deg: 180.0,
+    view: f2m_runtime::remap::View::AXIS,
 };
 
 /// A 190-degree equidistant lens whose image circle fills the sensor height.

@@ -12,16 +12,21 @@
 //! - tract allocates its intermediate tensors inside `run` (it has no arena on CPU); the
 //!   project's own code around it allocates nothing per frame. `tests/tests/alloc_*.rs`
 //!   counts both.
-//! - The output `params` (157 f32, `ARCHITECTURE.md` "Model graph") is copied into a
-//!   caller-owned array.
+//! - The output `params` (157 f32, or 229 for the official checkpoint's `rotmat229`
+//!   form; `ARCHITECTURE.md` "Model graph") is copied into a caller-owned slice of that
+//!   length ([`Engine::n_params`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use tract_onnx::prelude::*;
 
-/// Length of the `params` output.
+/// Length of the `params` output of the `params157` form.
 pub const N_PARAMS: usize = 157;
+/// Lengths of `params` the runtime decodes: `params157` and `rotmat229`.
+pub const PARAM_LENS: [usize; 2] = [157, 229];
+/// The longest of [`PARAM_LENS`].
+pub const MAX_PARAMS: usize = 229;
 
 /// The two forms of a shipped graph (`models/edge/edge_f32.onnx`, `edge_int8.onnx`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,6 +105,8 @@ pub enum EngineError {
     InputCount { path: PathBuf, expected: usize, found: usize },
     #[error("{path}: output `params` has {found} values, expected {expected}")]
     OutputLen { path: PathBuf, expected: usize, found: usize },
+    #[error("{path}: output `params` has {found} values, expected 157 (params157) or 229 (rotmat229)")]
+    UnknownOutput { path: PathBuf, found: usize },
     #[error("{path}: cannot optimise the graph for input image {h}x{w}: {source:#}")]
     Optimise { path: PathBuf, h: usize, w: usize, source: TractError },
     #[error("epe tensor: expected [1, {tokens}, {dim}] ({} values), found {found} values", tokens * dim)]
@@ -130,6 +137,7 @@ pub struct Engine {
     image: Arc<Tensor>,
     epe: Option<TValue>,
     shapes: Shapes,
+    n_params: usize,
 }
 
 fn is_nnef(path: &Path) -> bool {
@@ -180,13 +188,13 @@ impl Engine {
             .as_concrete()
             .map(|d| d.iter().product())
             .unwrap_or(0);
-        if out_len != N_PARAMS {
-            return Err(EngineError::OutputLen { path, expected: N_PARAMS, found: out_len });
+        if !PARAM_LENS.contains(&out_len) {
+            return Err(EngineError::UnknownOutput { path, found: out_len });
         }
         let plan = optimised.into_runnable().map_err(opt)?;
         let state = plan.spawn().map_err(opt)?;
         let image = Arc::new(Tensor::zero::<f32>(&[1, 3, h, w]).map_err(opt)?);
-        Ok(Engine { path, plan, state, image, epe: None, shapes })
+        Ok(Engine { path, plan, state, image, epe: None, shapes, n_params: out_len })
     }
 
     pub fn path(&self) -> &Path {
@@ -195,6 +203,11 @@ impl Engine {
 
     pub fn shapes(&self) -> Shapes {
         self.shapes
+    }
+
+    /// Number of values of the `params` output (157 or 229).
+    pub fn n_params(&self) -> usize {
+        self.n_params
     }
 
     /// Set the EPE input once (from its table); every run shares it.
@@ -216,8 +229,12 @@ impl Engine {
             .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the image tensor is not contiguous")))
     }
 
-    /// One inference on the current image; `params` receives the output.
-    pub fn run(&mut self, params: &mut [f32; N_PARAMS]) -> Result<(), EngineError> {
+    /// One inference on the current image; `params` (exactly [`Engine::n_params`] long)
+    /// receives the output.
+    pub fn run(&mut self, params: &mut [f32]) -> Result<(), EngineError> {
+        if params.len() != self.n_params {
+            return Err(EngineError::OutputLen { path: self.path.clone(), expected: params.len(), found: self.n_params });
+        }
         // A `TVec` holds up to four values inline: building it allocates nothing.
         let mut inputs: TVec<TValue> = tvec![TValue::from_const(self.image.clone())];
         if self.shapes.epe.is_some() {
@@ -232,10 +249,10 @@ impl Engine {
         let view = arr
             .as_slice()
             .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the output is not contiguous")))?;
-        if view.len() != N_PARAMS {
+        if view.len() != params.len() {
             return Err(EngineError::OutputLen {
                 path: self.path.clone(),
-                expected: N_PARAMS,
+                expected: params.len(),
                 found: view.len(),
             });
         }

@@ -10,15 +10,22 @@
 /// Contract (`ARCHITECTURE.md`, "Model graph"):
 /// - `metadata_props` must hold `fish2mesh.format` = `1`, `fish2mesh.variant`,
 ///   `fish2mesh.input_hw` (`"H,W"`), `fish2mesh.patch`, `fish2mesh.fov_deg`
-///   (`"fov_h,fov_v"`), `fish2mesh.epe` (`sphere` | `learned2d` | `none`),
+///   (`"fov_h,fov_v"`), `fish2mesh.epe` (`sphere` | `learned2d` | `image` | `none`),
 ///   `fish2mesh.epe_bins` (B) and `fish2mesh.epe_dim` (C).
+/// - Optional keys (absent: the value in brackets): `fish2mesh.output` (`params157` |
+///   `rotmat229`) [`params157`], `fish2mesh.view_rot_deg` (0 | 90 | 180 | 270) [0] and
+///   `fish2mesh.view_center_deg` (`"lon,lat"`) [`0,0`]: the input view.
 /// - The initializer `fish2mesh.epe_table` (f32; `[B^3, C]` for `sphere`, `[T, C]` for
-///   `learned2d`; absent or ignored for `none`) is read; it is used by no node.
-/// - Graph inputs `image` f32 `[1, 3, H, W]` and (unless `epe = none`) `epe` f32
-///   `[1, T, C]`, output `params` f32 `[1, 157]`, with `T = (H/p) (W/p)`.
+///   `learned2d`; absent or ignored for `none` and `image`) is read; it is used by no node.
+///   (`image`: the learned `[3, H, W]` tensor is a constant added to the image inside the
+///   graph, so there is nothing to feed.)
+/// - Graph inputs `image` f32 `[1, 3, H, W]` and (for `sphere` and `learned2d`) `epe` f32
+///   `[1, T, C]`, output `params` f32 `[1, N]` (N = 157 or 229 by `fish2mesh.output`),
+///   with `T = (H/p) (W/p)`.
 /// - [`ModelMeta::model_id`] is FNV-1a 64 over `"f2m.model.v1"`, then for each of the
-///   eight keys above in that order `key 0x00 value 0x00`, then the table's dims (u64 LE
-///   each) and its f32 values (LE bytes). Tables made for the model carry it.
+///   eight keys above in that order `key 0x00 value 0x00`, then for each optional key
+///   that is present, in the order above, `key 0x00 value 0x00`, then the table's dims
+///   (u64 LE each) and its f32 values (LE bytes). Tables made for the model carry it.
 #[cfg(feature = "model")]
 pub mod meta {
     use std::path::{Path, PathBuf};
@@ -27,7 +34,7 @@ pub mod meta {
     use tract_onnx::prelude::Framework;
 
     use crate::epe::EpeSpec;
-    use crate::remap::EquirectSpec;
+    use crate::remap::{EquirectSpec, View};
     use crate::table::Fnv1a64;
 
     /// The metadata keys, in model-id order.
@@ -41,10 +48,45 @@ pub mod meta {
         "fish2mesh.epe_bins",
         "fish2mesh.epe_dim",
     ];
+    /// Optional keys, hashed into the model id only when present (so ids of graphs
+    /// without them are unchanged).
+    pub const OPTIONAL_KEYS: [&str; 3] = [
+        "fish2mesh.output",
+        "fish2mesh.view_rot_deg",
+        "fish2mesh.view_center_deg",
+    ];
     /// Name of the learned-table initializer.
     pub const EPE_TABLE: &str = "fish2mesh.epe_table";
-    /// Length of the `params` output.
+    /// Length of the `params` output of the `params157` form.
     pub const N_PARAMS: usize = 157;
+
+    /// What the `params` output holds (`fish2mesh.output`, ARCHITECTURE.md "Model graph").
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum OutputForm {
+        /// 24 x 6D rotations, 10 betas, `cam_t_m` (157 values).
+        Params157,
+        /// The official Fish2Mesh head: 24 raw row-major 3x3 matrices (global orientation
+        /// first), 10 betas, 3 `pred_cam` (229 values); the pose is root-relative.
+        Rotmat229,
+    }
+
+    impl OutputForm {
+        /// Number of values of `params`.
+        #[allow(clippy::len_without_is_empty)]
+        pub fn len(self) -> usize {
+            match self {
+                OutputForm::Params157 => 157,
+                OutputForm::Rotmat229 => 229,
+            }
+        }
+
+        pub fn name(self) -> &'static str {
+            match self {
+                OutputForm::Params157 => "params157",
+                OutputForm::Rotmat229 => "rotmat229",
+            }
+        }
+    }
 
     /// Kind of position embedding the model was trained with.
     #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,6 +95,9 @@ pub mod meta {
         Sphere,
         /// A plain learned `[T, C]` table per token.
         Learned2d,
+        /// A learned `[3, H, W]` image-space tensor added to the image inside the graph
+        /// (the official Fish2Mesh checkpoint); no `epe` input.
+        Image,
         /// No position embedding input.
         None,
     }
@@ -83,6 +128,10 @@ pub mod meta {
         /// `fish2mesh.epe_table`, row-major (empty for `EpeKind::None`).
         pub epe_table: Vec<f32>,
         pub epe_table_dims: Vec<usize>,
+        /// What `params` holds.
+        pub output: OutputForm,
+        /// The input view (turn and centre of the equirect window).
+        pub view: View,
         pub inputs: Vec<IoSpec>,
         pub outputs: Vec<IoSpec>,
         /// All `metadata_props`, in file order.
@@ -253,13 +302,38 @@ pub mod meta {
                         fov,
                     )
                 })?;
-            let epe_s = get(KEYS[5], "`sphere`, `learned2d` or `none`")?;
+            const EPE_KINDS: &str = "`sphere`, `learned2d`, `image` or `none`";
+            let epe_s = get(KEYS[5], EPE_KINDS)?;
             let epe = match epe_s {
                 "sphere" => EpeKind::Sphere,
                 "learned2d" => EpeKind::Learned2d,
+                "image" => EpeKind::Image,
                 "none" => EpeKind::None,
-                other => return Err(bad(KEYS[5], "`sphere`, `learned2d` or `none`", other)),
+                other => return Err(bad(KEYS[5], EPE_KINDS, other)),
             };
+            let optional = |key: &'static str| metadata.iter().find(|(k, _)| k == key).map(|(_, v)| v.trim());
+            let output = match optional(OPTIONAL_KEYS[0]) {
+                None | Some("params157") => OutputForm::Params157,
+                Some("rotmat229") => OutputForm::Rotmat229,
+                Some(other) => return Err(bad(OPTIONAL_KEYS[0], "`params157` or `rotmat229`", other)),
+            };
+            let rot_ccw_deg = match optional(OPTIONAL_KEYS[1]) {
+                None => 0,
+                Some(s) => s
+                    .parse::<u16>()
+                    .ok()
+                    .filter(|r| matches!(r, 0 | 90 | 180 | 270))
+                    .ok_or_else(|| bad(OPTIONAL_KEYS[1], "0, 90, 180 or 270", s))?,
+            };
+            let (center_lon_deg, center_lat_deg) = match optional(OPTIONAL_KEYS[2]) {
+                None => (0.0, 0.0),
+                Some(s) => s
+                    .split_once(',')
+                    .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))
+                    .filter(|&(lon, lat)| lon.abs() <= 180.0 && lat.abs() <= 90.0)
+                    .ok_or_else(|| bad(OPTIONAL_KEYS[2], "`lon,lat` in degrees, |lon| <= 180, |lat| <= 90", s))?,
+            };
+            let view = View { rot_ccw_deg, center_lon_deg, center_lat_deg };
             let num = |key: &'static str,
                        expected: &'static str,
                        range: core::ops::RangeInclusive<u32>| {
@@ -270,7 +344,7 @@ pub mod meta {
                     .ok_or_else(|| bad(key, expected, s))
             };
             let (epe_bins, epe_dim) = match epe {
-                EpeKind::None => (
+                EpeKind::None | EpeKind::Image => (
                     metadata
                         .iter()
                         .find(|(k, _)| k == KEYS[6])
@@ -295,14 +369,14 @@ pub mod meta {
             let rows = match epe {
                 EpeKind::Sphere => (epe_bins as usize).pow(3),
                 EpeKind::Learned2d => tokens,
-                EpeKind::None => 0,
+                EpeKind::None | EpeKind::Image => 0,
             };
 
             let graph = proto.graph.as_ref().ok_or_else(|| ModelMetaError::Read {
                 file: file.clone(),
                 msg: "the ModelProto has no graph".into(),
             })?;
-            let (epe_table, epe_table_dims) = if epe == EpeKind::None {
+            let (epe_table, epe_table_dims) = if matches!(epe, EpeKind::None | EpeKind::Image) {
                 (Vec::new(), Vec::new())
             } else {
                 let expected_dims = format!("[{rows}, {epe_dim}]");
@@ -424,7 +498,7 @@ pub mod meta {
                 "image",
                 &[1, 3, i64::from(input_h), i64::from(input_w)],
             )?;
-            if epe != EpeKind::None {
+            if matches!(epe, EpeKind::Sphere | EpeKind::Learned2d) {
                 check_io(
                     "input",
                     &inputs,
@@ -432,7 +506,7 @@ pub mod meta {
                     &[1, tokens as i64, i64::from(epe_dim)],
                 )?;
             }
-            check_io("output", &outputs, "params", &[1, N_PARAMS as i64])?;
+            check_io("output", &outputs, "params", &[1, output.len() as i64])?;
 
             let mut h = Fnv1a64::new();
             h.bytes(b"f2m.model.v1");
@@ -446,6 +520,14 @@ pub mod meta {
                     .unwrap_or("");
                 h.bytes(v.as_bytes());
                 h.bytes(&[0]);
+            }
+            for key in OPTIONAL_KEYS {
+                if let Some((_, v)) = metadata.iter().find(|(k, _)| k == key) {
+                    h.bytes(key.as_bytes());
+                    h.bytes(&[0]);
+                    h.bytes(v.as_bytes());
+                    h.bytes(&[0]);
+                }
             }
             for &d in &epe_table_dims {
                 h.u64(d as u64);
@@ -467,6 +549,8 @@ pub mod meta {
                 epe_dim,
                 epe_table,
                 epe_table_dims,
+                output,
+                view,
                 inputs,
                 outputs,
                 metadata,
@@ -481,7 +565,13 @@ pub mod meta {
                 height_px: self.input_h,
                 fov_h_deg: self.fov_h_deg,
                 fov_v_deg: self.fov_v_deg,
+                view: self.view,
             }
+        }
+
+        /// Whether the graph has an `epe` input to feed.
+        pub fn has_epe_input(&self) -> bool {
+            matches!(self.epe, EpeKind::Sphere | EpeKind::Learned2d)
         }
 
         /// Token grid and bins for the EPE (bins 0 unless `epe = sphere`).
@@ -550,6 +640,33 @@ pub mod meta {
         }
 
         #[test]
+        fn reads_the_official_form() {
+            let p = tract_onnx::onnx()
+                .proto_model_for_path(fixture("official_reduced.onnx"))
+                .unwrap();
+            let m = ModelMeta::from_proto(&p, Path::new("o.onnx")).unwrap();
+            assert_eq!((m.epe, m.output, m.output.len()), (EpeKind::Image, OutputForm::Rotmat229, 229));
+            assert_eq!(m.view, View { rot_ccw_deg: 90, center_lon_deg: 0.0, center_lat_deg: 0.0 });
+            assert_eq!((m.fov_h_deg, m.fov_v_deg, m.input_h, m.patch), (125.0, 125.0, 224, 2));
+            assert!(!m.has_epe_input() && m.epe_table.is_empty());
+            // The view is part of the model id; a bad value names the key.
+            let mut q = p.clone();
+            set(&mut q, "fish2mesh.view_rot_deg", Some("0"));
+            assert_ne!(ModelMeta::from_proto(&q, Path::new("o.onnx")).unwrap().model_id, m.model_id);
+            set(&mut q, "fish2mesh.view_rot_deg", Some("45"));
+            let e = err(&q);
+            assert!(e.contains("fish2mesh.view_rot_deg") && e.contains("0, 90, 180 or 270"), "{e}");
+            let mut q = p.clone();
+            set(&mut q, "fish2mesh.output", Some("params157"));
+            let e = err(&q);
+            assert!(e.contains("output `params`") && e.contains("[1, 157]"), "{e}");
+            // Graphs without the optional keys keep their ids.
+            let old = ModelMeta::from_proto(&proto(), Path::new("m.onnx")).unwrap();
+            assert_eq!(old.output, OutputForm::Params157);
+            assert_eq!(old.view, View::AXIS);
+        }
+
+        #[test]
         fn errors_name_the_file_and_key() {
             let mut p = proto();
             set(&mut p, "fish2mesh.patch", None);
@@ -560,7 +677,7 @@ pub mod meta {
             assert!(err(&p).contains("dividing 32 and 32"), "{}", err(&p));
             let mut p = proto();
             set(&mut p, "fish2mesh.epe", Some("cube"));
-            assert!(err(&p).contains("`sphere`, `learned2d` or `none`"));
+            assert!(err(&p).contains("`sphere`, `learned2d`, `image` or `none`"));
             let mut p = proto();
             set(&mut p, "fish2mesh.format", Some("2"));
             assert!(err(&p).contains("fish2mesh.format"));

@@ -10,7 +10,11 @@
 //! - Per frame ([`Pipeline::process`]): remap + normalise straight into the engine's input
 //!   tensor -> one tract run -> decode (6D -> rotations, SMPL joints in the camera frame,
 //!   the head frame through the mount extrinsics, 2D joints through the lens) into a
-//!   caller-owned [`Pose`], with per-stage timings. The project's own stages allocate
+//!   caller-owned [`Pose`], with per-stage timings. A `rotmat229` graph (the official
+//!   checkpoint) gives raw 3x3 matrices: each goes to its nearest rotation (SVD, the
+//!   distance is reported in [`Pose::raw_rot_dev`]) and, as it gives no camera-frame
+//!   translation, the pose is root-relative ([`Pose::root_relative`]: pelvis at the
+//!   origin, no `cam_t_m`, no 2D joints). The project's own stages allocate
 //!   nothing (`tests/tests/pipeline_alloc.rs` counts); tract allocates its intermediate
 //!   tensors inside `run`.
 
@@ -21,11 +25,11 @@ use glam::{Affine3A, Mat3, Vec2, Vec3};
 
 use crate::epe::{EpeIndex, EpeSpec};
 use crate::frame::FrameLayout;
-use crate::infer::{Engine, EngineError, Shapes, N_PARAMS};
+use crate::infer::{Engine, EngineError, Shapes, MAX_PARAMS};
 use crate::lens::Calibration;
-use crate::model::meta::{EpeKind, ModelMeta};
-use crate::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper};
-use crate::smpl::rotation::{mat3_to_axis_angle, rot6d_to_mat3};
+use crate::model::meta::{EpeKind, ModelMeta, OutputForm};
+use crate::remap::{RemapEntry, RemapTable, Remapper};
+use crate::smpl::rotation::{mat3_to_axis_angle, nearest_rotation, rot6d_to_mat3};
 use crate::smpl::{JointDecoder, NUM_BETAS, NUM_JOINTS};
 use crate::table::{Table, TableFile, TableKind};
 
@@ -78,8 +82,15 @@ pub struct Pose {
     /// camera frame.
     pub rotations: [Mat3; NUM_JOINTS],
     pub betas: [f32; NUM_BETAS],
-    /// Root translation in the camera frame, metres.
+    /// Root translation in the camera frame, metres (zero when [`Pose::root_relative`]).
     pub cam_t_m: Vec3,
+    /// The model gives no position (`rotmat229`): the joints are relative to the pelvis
+    /// (`joints_in_cam_m[0] = 0`, the head-frame joints only rotated into the head axes),
+    /// `cam_t_m` is zero and the 2D joints are NaN. The link sets `FLAG_ROOT_RELATIVE`.
+    pub root_relative: bool,
+    /// `rotmat229` only: the largest Frobenius distance `|M - R|` between a raw output
+    /// matrix and its nearest rotation (0 for an orthonormal output; 0 for 6D graphs).
+    pub raw_rot_dev: f32,
     /// Fraction of joints whose projection falls inside the image. The model has no
     /// uncertainty head; this is what the link's confidence field carries.
     pub in_view_fraction: f32,
@@ -97,6 +108,8 @@ impl Default for Pose {
             rotations: [Mat3::IDENTITY; NUM_JOINTS],
             betas: [0.0; NUM_BETAS],
             cam_t_m: Vec3::ZERO,
+            root_relative: false,
+            raw_rot_dev: 0.0,
             in_view_fraction: 0.0,
             times: StageTimes::default(),
         }
@@ -132,7 +145,9 @@ pub struct Pipeline {
     decoder: JointDecoder,
     calib: Calibration,
     head_from_cam: Affine3A,
-    params: [f32; N_PARAMS],
+    output: OutputForm,
+    n_params: usize,
+    params: [f32; MAX_PARAMS],
     frames: [Affine3A; NUM_JOINTS],
     joints_body_m: [Vec3; NUM_JOINTS],
 }
@@ -146,13 +161,17 @@ impl Pipeline {
         calib: Calibration,
     ) -> Pipeline {
         let head_from_cam = calib.cam_from_head.head_from_cam();
+        let n_params = engine.n_params().min(MAX_PARAMS);
+        let output = if n_params == OutputForm::Rotmat229.len() { OutputForm::Rotmat229 } else { OutputForm::Params157 };
         Pipeline {
             engine,
             remapper,
             decoder,
             calib,
             head_from_cam,
-            params: [0.0; N_PARAMS],
+            output,
+            n_params,
+            params: [0.0; MAX_PARAMS],
             frames: [Affine3A::IDENTITY; NUM_JOINTS],
             joints_body_m: [Vec3::ZERO; NUM_JOINTS],
         }
@@ -196,12 +215,18 @@ impl Pipeline {
             joints_in_head_m: joints,
             rotations: Some(rotations),
             betas: Some(pose.betas),
+            root_relative: pose.root_relative,
         }
     }
 
-    /// The raw model output of the last frame.
-    pub fn last_params(&self) -> &[f32; N_PARAMS] {
-        &self.params
+    /// What the graph's `params` output holds.
+    pub fn output_form(&self) -> OutputForm {
+        self.output
+    }
+
+    /// The raw model output of the last frame (157 or 229 values).
+    pub fn last_params(&self) -> &[f32] {
+        self.params.get(..self.n_params).unwrap_or(&[])
     }
 
     /// Run one frame. `layout` is what the source says the frame is; it must match the
@@ -223,7 +248,10 @@ impl Pipeline {
             .remap_tensor(payload, input)
             .map_err(|source| PipelineError::Frame { seq, source })?;
         let t1 = Instant::now();
-        self.engine.run(&mut self.params)?;
+        let n = self.n_params;
+        if let Some(params) = self.params.get_mut(..n) {
+            self.engine.run(params)?;
+        }
         let t2 = Instant::now();
         self.decode(seq, out)?;
         let t3 = Instant::now();
@@ -239,6 +267,11 @@ impl Pipeline {
 
     /// Decode `self.params` into `out` (no allocation).
     fn decode(&mut self, seq: u32, out: &mut Pose) -> Result<(), PipelineError> {
+        if self.output == OutputForm::Rotmat229 {
+            return self.decode_rotmat229(seq, out);
+        }
+        out.root_relative = false;
+        out.raw_rot_dev = 0.0;
         let p = &self.params;
         for (j, r) in out.rotations.iter_mut().enumerate() {
             let mut six = [0.0f32; 6];
@@ -269,6 +302,47 @@ impl Pipeline {
             out.joints_2d_px[j] = px;
         }
         out.in_view_fraction = in_view as f32 / NUM_JOINTS as f32;
+        Ok(())
+    }
+
+    /// `rotmat229`: 24 row-major raw matrices `[0, 216)`, betas `[216, 226)`, `pred_cam`
+    /// `[226, 229)` (a weak-perspective camera of the training labels, not a translation
+    /// in this camera's frame: not used). Root-relative pose (no allocation).
+    fn decode_rotmat229(&mut self, seq: u32, out: &mut Pose) -> Result<(), PipelineError> {
+        let p = &self.params;
+        let mut dev = 0.0f32;
+        for (j, r) in out.rotations.iter_mut().enumerate() {
+            let mut m = [0.0f32; 9];
+            m.copy_from_slice(&p[9 * j..9 * j + 9]);
+            // Row-major values; glam takes columns.
+            let raw = Mat3::from_cols_array(&m).transpose();
+            *r = nearest_rotation(raw).map_err(|e| PipelineError::Output {
+                seq,
+                what: format!("joint {j} raw rotation matrix: {e}"),
+            })?;
+            let d = raw - *r;
+            let f = (d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared()).sqrt();
+            dev = dev.max(f);
+        }
+        out.betas.copy_from_slice(&p[216..226]);
+        if out.betas.iter().any(|b| !b.is_finite()) {
+            return Err(PipelineError::Output { seq, what: "non-finite betas".into() });
+        }
+        out.raw_rot_dev = dev;
+        out.root_relative = true;
+        out.cam_t_m = Vec3::ZERO;
+        self.decoder
+            .decode_joints_and_frames(&out.betas, &out.rotations, &mut self.joints_body_m, &mut self.frames)
+            .map_err(|e| PipelineError::Output { seq, what: e.to_string() })?;
+        let root = self.joints_body_m[0];
+        for j in 0..NUM_JOINTS {
+            let rel = self.joints_body_m[j] - root;
+            out.joints_in_cam_m[j] = rel;
+            out.joints_in_head_m[j] = self.head_from_cam.transform_vector3(rel);
+            out.joints_2d_px[j] = Vec2::NAN;
+        }
+        // No position, so no projection: nothing can be said to be in view.
+        out.in_view_fraction = 0.0;
         Ok(())
     }
 }
@@ -326,7 +400,7 @@ fn checked_tables<'a>(
     check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(rp, e))?;
     let entries = rt.as_remap_entries().map_err(|e| setup(rp, e.to_string()))?;
     let epe = match (meta.epe, epe) {
-        (EpeKind::None, _) => None,
+        (EpeKind::None | EpeKind::Image, _) => None,
         (_, None) => {
             return Err(setup(
                 rp,
@@ -349,12 +423,7 @@ impl PipelineBuilder {
         let t0 = Instant::now();
         let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
         let meta = ModelMeta::from_onnx(&self.model).map_err(|e| setup(&self.model, e.to_string()))?;
-        let spec = EquirectSpec {
-            width_px: meta.input_w,
-            height_px: meta.input_h,
-            fov_h_deg: meta.fov_h_deg,
-            fov_v_deg: meta.fov_v_deg,
-        };
+        let spec = meta.equirect_spec();
         let epe_spec = EpeSpec { equirect: spec, patch_px: meta.patch, bins: meta.epe_bins };
         let tokens = ((meta.input_h / meta.patch) * (meta.input_w / meta.patch)) as usize;
         let dim = meta.epe_dim as usize;
@@ -365,9 +434,9 @@ impl PipelineBuilder {
                 let rp = dir.join("remap.f2mt");
                 let rf = TableFile::open(&rp).map_err(|e| setup(&rp, e.to_string()))?;
                 let ep = dir.join("epe.f2mt");
-                let ef = match meta.epe {
-                    EpeKind::None => None,
-                    _ => Some(TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?),
+                let ef = match meta.has_epe_input() {
+                    false => None,
+                    true => Some(TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?),
                 };
                 let (entries, epe) = checked_tables(
                     (&rp, rf.table()),
@@ -396,7 +465,7 @@ impl PipelineBuilder {
                     .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
                 let entries = table.entries().to_vec();
                 let epe = match meta.epe {
-                    EpeKind::None => None,
+                    EpeKind::None | EpeKind::Image => None,
                     EpeKind::Learned2d => Some(meta.epe_table.clone()),
                     EpeKind::Sphere => {
                         let index = EpeIndex::build(&epe_spec).map_err(|e| setup(&self.model, e.to_string()))?;
@@ -422,6 +491,17 @@ impl PipelineBuilder {
             epe: epe.as_ref().map(|_| (tokens, dim)),
         };
         let mut engine = Engine::load(&self.model, shapes)?;
+        if engine.n_params() != meta.output.len() {
+            return Err(setup(
+                &self.model,
+                format!(
+                    "output `params` has {} values, but fish2mesh.output = {} says {}",
+                    engine.n_params(),
+                    meta.output.name(),
+                    meta.output.len()
+                ),
+            ));
+        }
         if let Some(e) = &epe {
             engine.set_epe(e)?;
         }

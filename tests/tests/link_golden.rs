@@ -46,6 +46,7 @@ fn repr_of(fields: &Value) -> Repr {
             betas: fields
                 .get("betas")
                 .map(|b| <[f32; BETA_COUNT]>::try_from(f32s(b)).unwrap()),
+            root_relative: false,
         }),
         "heartbeat" => Message::Heartbeat(Heartbeat {
             frames_captured: u("frames_captured") as u32,

@@ -57,6 +57,7 @@ fn matches_ffmpeg_v360() {
         height_px: N,
         fov_h_deg: 180.0,
         fov_v_deg: 180.0,
+        view: f2m_runtime::remap::View::AXIS,
     };
     let ours = remap(spec);
     let ff = read("ffmpeg_equirect_out.rgb");
@@ -73,6 +74,7 @@ fn flipped_or_shifted_orientation_would_fail() {
         height_px: N,
         fov_h_deg: 180.0,
         fov_v_deg: 180.0,
+        view: f2m_runtime::remap::View::AXIS,
     };
     let ours = remap(spec);
     let ff = read("ffmpeg_equirect_out.rgb");
@@ -89,6 +91,7 @@ fn flipped_or_shifted_orientation_would_fail() {
     let wider = remap(EquirectSpec {
         fov_h_deg: 190.0,
         fov_v_deg: 190.0f64.min(180.0),
+        view: f2m_runtime::remap::View::AXIS,
         ..spec
     });
     assert!(mad_inside(&wider, &ff, w, w) > 3.0 * mad_inside(&ours, &ff, w, w));

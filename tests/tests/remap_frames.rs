@@ -18,6 +18,7 @@ const SPEC: EquirectSpec = EquirectSpec {
     height_px: 36,
     fov_h_deg: 180.0,
     fov_v_deg: 170.0,
+    view: f2m_runtime::remap::View::AXIS,
 };
 
 /// Wider than the 190-degree lens: the sides of the equirect get the fill colour.
@@ -26,6 +27,7 @@ const WIDE: EquirectSpec = EquirectSpec {
     height_px: 30,
     fov_h_deg: 300.0,
     fov_v_deg: 170.0,
+    view: f2m_runtime::remap::View::AXIS,
 };
 
 fn table_for(w: u32, h: u32, spec: &EquirectSpec) -> RemapTable<Vec<RemapEntry>> {

@@ -46,6 +46,7 @@ fn index_matches_the_training_code_bit_for_bit() {
                 height_px: size,
                 fov_h_deg: 180.0,
                 fov_v_deg: 180.0,
+                view: f2m_runtime::remap::View::AXIS,
             },
             patch_px: patch,
             bins: 16,

@@ -32,6 +32,10 @@ pub const BETA_COUNT: usize = 10;
 pub const FLAG_ROTATIONS: u16 = 1 << 0;
 /// Pose flag: 10 betas follow the joints (and the rotations, when present).
 pub const FLAG_BETAS: u16 = 1 << 1;
+/// Pose flag: the joints are root-relative (pelvis at the origin, head-frame axes, no
+/// translation): the model gives no position, e.g. the official Fish2Mesh checkpoint,
+/// whose `pred_cam` is not a translation in the camera frame. Does not change the length.
+pub const FLAG_ROOT_RELATIVE: u16 = 1 << 2;
 
 /// Byte offsets. Ranges are `start..end`; single bytes are `usize`.
 mod field {
@@ -117,7 +121,7 @@ impl Kind {
     /// The flag bits this kind may set; every other bit must be zero.
     pub const fn allowed_flags(self) -> u16 {
         match self {
-            Kind::Pose => FLAG_ROTATIONS | FLAG_BETAS,
+            Kind::Pose => FLAG_ROTATIONS | FLAG_BETAS | FLAG_ROOT_RELATIVE,
             Kind::Heartbeat | Kind::Status => 0,
         }
     }
@@ -634,6 +638,8 @@ pub struct Pose {
     pub rotations: Option<[[f32; 4]; JOINT_COUNT]>,
     /// SMPL shape coefficients.
     pub betas: Option<[f32; BETA_COUNT]>,
+    /// [`FLAG_ROOT_RELATIVE`]: the joints are relative to the pelvis, not positioned.
+    pub root_relative: bool,
 }
 
 /// Liveness and counters, sent periodically.
@@ -684,6 +690,7 @@ impl Message {
                 } else {
                     0
                 }) | (if p.betas.is_some() { FLAG_BETAS } else { 0 })
+                    | (if p.root_relative { FLAG_ROOT_RELATIVE } else { 0 })
             }
             Message::Heartbeat(_) | Message::Status(_) => 0,
         }
@@ -733,6 +740,7 @@ impl Repr {
                     joints_in_head_m,
                     rotations,
                     betas,
+                    root_relative: packet.flags() & FLAG_ROOT_RELATIVE != 0,
                 })
             }
             Kind::Heartbeat => Message::Heartbeat(Heartbeat {
@@ -944,6 +952,7 @@ mod tests {
                 joints_in_head_m: golden_joints(),
                 rotations: rotations.then(golden_rotations),
                 betas: betas.then_some(b),
+                root_relative: false,
             }),
         }
     }
@@ -1030,6 +1039,22 @@ mod tests {
             assert_eq!(packet.beta(9), betas.then_some(1.25));
         }
         assert_eq!(pose_repr(0, true, true).buffer_len(), MAX_PACKET_LEN);
+        Ok(())
+    }
+
+    #[test]
+    fn test_root_relative_flag() -> Result<(), DecodeError> {
+        let mut buf = [0u8; MAX_PACKET_LEN];
+        let mut repr = pose_repr(7, true, false);
+        if let Message::Pose(p) = &mut repr.message {
+            p.root_relative = true;
+        }
+        assert_eq!(repr.message.flags(), FLAG_ROTATIONS | FLAG_ROOT_RELATIVE);
+        let bytes = repr.write_to(&mut buf);
+        // The flag does not change the length; it is bit 2 of the flags field.
+        assert_eq!(bytes.len(), packet_len(Kind::Pose, FLAG_ROTATIONS));
+        assert_eq!(&bytes[4..6], &[0x05, 0x00]);
+        assert_eq!(Repr::from_bytes(bytes)?, repr);
         Ok(())
     }
 

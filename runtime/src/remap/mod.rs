@@ -15,6 +15,14 @@
 //!   `lambda = (u / W - 0.5) fov_h`, `phi = (0.5 - v / H) fov_v`,
 //!   `ray_in_cam = (cos(phi) sin(lambda), -sin(phi), cos(phi) cos(lambda))`.
 //!   Output pixel `(i, j)` samples at its centre `(i + 0.5, j + 0.5)`.
+//! - The input view ([`View`], `ARCHITECTURE.md` "Input view"): the image may be a
+//!   window of that equirect turned counter-clockwise by 0, 90, 180 or 270 degrees, its
+//!   centre at longitude / latitude `(lon_c, lat_c)`. `fov_h x fov_v` is then the extent of
+//!   the window before the turn. A model pixel `(u, v)` of the `W x H` image maps to the
+//!   window position `(u', v')` of the `W' x H'` window (`W' = H, H' = W` for 90 and 270):
+//!   0: `(u, v)`; 90 (ffmpeg `transpose=2`): `(W' - v, u)`; 180: `(W - u, H - v)`;
+//!   270 (`transpose=1`): `(v, H' - u)`; then `lambda = (u' / W' - 0.5) fov_h + lon_c`,
+//!   `phi = (0.5 - v' / H') fov_v + lat_c`. The identity view is the plain equirect above.
 //! - The lens projects the ray to a fisheye position `(u_s, v_s)`; rays the lens does not
 //!   map, or that land outside `[0, src_w) x [0, src_h)`, are invalid and get the fill
 //!   colour (black by default, as ffmpeg).
@@ -111,23 +119,64 @@ impl RemapEntry {
     }
 }
 
+/// The window of the equirect the model sees: a counter-clockwise turn and a centre
+/// (module doc). [`View::AXIS`] is the plain equirect centred on the optical axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Counter-clockwise turn of the window: 0, 90, 180 or 270 degrees.
+    pub rot_ccw_deg: u16,
+    /// Longitude of the window's centre, degrees (positive to the right).
+    pub center_lon_deg: f64,
+    /// Latitude of the window's centre, degrees (positive up).
+    pub center_lat_deg: f64,
+}
+
+impl View {
+    pub const AXIS: View = View {
+        rot_ccw_deg: 0,
+        center_lon_deg: 0.0,
+        center_lat_deg: 0.0,
+    };
+
+    /// `true` for a 90 or 270 degree turn (the window's sides are the image's swapped).
+    pub fn swaps_sides(&self) -> bool {
+        self.rot_ccw_deg % 180 == 90
+    }
+
+    /// Centre in millidegrees, as stored in table params (two's complement in a u32).
+    pub fn center_mdeg(&self) -> (u32, u32) {
+        let m = |d: f64| libm::round(d * 1000.0) as i32 as u32;
+        (m(self.center_lon_deg), m(self.center_lat_deg))
+    }
+}
+
+impl Default for View {
+    fn default() -> Self {
+        View::AXIS
+    }
+}
+
 /// Geometry of the equirect image.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EquirectSpec {
     pub width_px: u32,
     pub height_px: u32,
+    /// Extent of the window before its turn: longitude (horizontal) and latitude.
     pub fov_h_deg: f64,
     pub fov_v_deg: f64,
+    /// Turn and centre of the window ([`View::AXIS`]: the plain equirect).
+    pub view: View,
 }
 
 impl Default for EquirectSpec {
-    /// 224 x 224 pixels over 180 x 180 degrees.
+    /// 224 x 224 pixels over 180 x 180 degrees, centred on the optical axis.
     fn default() -> Self {
         EquirectSpec {
             width_px: 224,
             height_px: 224,
             fov_h_deg: 180.0,
             fov_v_deg: 180.0,
+            view: View::AXIS,
         }
     }
 }
@@ -184,6 +233,28 @@ impl EquirectSpec {
                 found: self.fov_v_deg,
             });
         }
+        let v = &self.view;
+        if !matches!(v.rot_ccw_deg, 0 | 90 | 180 | 270) {
+            return Err(RemapError::Spec {
+                field: "view.rot_ccw_deg",
+                expected: "0, 90, 180 or 270",
+                found: f64::from(v.rot_ccw_deg),
+            });
+        }
+        if !(v.center_lon_deg.abs() <= 180.0) {
+            return Err(RemapError::Spec {
+                field: "view.center_lon_deg",
+                expected: "a value in [-180, 180]",
+                found: v.center_lon_deg,
+            });
+        }
+        if !(v.center_lat_deg.abs() <= 90.0) {
+            return Err(RemapError::Spec {
+                field: "view.center_lat_deg",
+                expected: "a value in [-90, 90]",
+                found: v.center_lat_deg,
+            });
+        }
         Ok(())
     }
 
@@ -196,10 +267,19 @@ impl EquirectSpec {
         self.len() == 0
     }
 
-    /// `(lambda, phi)` in radians of continuous position `(u, v)`.
+    /// `(lambda, phi)` in radians of continuous position `(u, v)` of the model image
+    /// (through the view's turn and centre).
     pub fn lon_lat_rad(&self, u: f64, v: f64) -> (f64, f64) {
-        let lambda = (u / f64::from(self.width_px) - 0.5) * self.fov_h_deg.to_radians();
-        let phi = (0.5 - v / f64::from(self.height_px)) * self.fov_v_deg.to_radians();
+        let (w, h) = (f64::from(self.width_px), f64::from(self.height_px));
+        // (u', v') in the window before its turn, and the window's size.
+        let (wu, wv, ww, wh) = match self.view.rot_ccw_deg {
+            90 => (h - v, u, h, w),
+            180 => (w - u, h - v, w, h),
+            270 => (v, w - u, h, w),
+            _ => (u, v, w, h),
+        };
+        let lambda = (wu / ww - 0.5) * self.fov_h_deg.to_radians() + self.view.center_lon_deg.to_radians();
+        let phi = (0.5 - wv / wh) * self.fov_v_deg.to_radians() + self.view.center_lat_deg.to_radians();
         (lambda, phi)
     }
 
@@ -368,6 +448,7 @@ impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
     ) -> Result<Vec<u8>, RemapError> {
         use crate::table::{encode_vec, remap_payload, DType, Dims, TableHeader};
         let (fh, fv) = spec.fov_mdeg();
+        let (cl, ct) = spec.view.center_mdeg();
         let header = TableHeader {
             kind: TableKind::REMAP,
             dtype: DType::RemapEntry,
@@ -378,7 +459,7 @@ impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
             scale: 1.0,
             calibration,
             model,
-            params: [self.src_w, self.src_h, fh, fv, 0, 0, 0, 0],
+            params: [self.src_w, self.src_h, fh, fv, u32::from(spec.view.rot_ccw_deg), cl, ct, 0],
         };
         Ok(encode_vec(&header, &remap_payload(self.entries()))?)
     }
@@ -399,6 +480,39 @@ mod tests {
         assert!(s.ray_in_cam(112.0, 50.0).y < 0.0);
         // Left edge is 90 degrees to the left.
         assert!((s.ray_in_cam(0.0, 112.0) - DVec3::new(-1.0, 0.0, 0.0)).length() < 1e-12);
+    }
+
+    #[test]
+    fn turned_view_is_ffmpeg_transpose() {
+        // The official view: 125 x 125 degrees, turned 90 degrees counter-clockwise.
+        let turned = EquirectSpec {
+            fov_h_deg: 125.0,
+            fov_v_deg: 125.0,
+            view: View { rot_ccw_deg: 90, ..View::AXIS },
+            ..EquirectSpec::default()
+        };
+        let plain = EquirectSpec { view: View::AXIS, ..turned };
+        let (w, h) = (224.0, 224.0);
+        // transpose=2: output (x, y) shows input (W - 1 - y, x); pixel centres.
+        for (i, j) in [(0.0, 0.0), (10.0, 200.0), (223.0, 5.0), (111.0, 111.0)] {
+            let a = turned.ray_in_cam(i + 0.5, j + 0.5);
+            let b = plain.ray_in_cam(w - 1.0 - j + 0.5, i + 0.5);
+            assert!((a - b).length() < 1e-12, "{i},{j}");
+        }
+        // Image right (u up) looks down: latitude falls along u; image up looks right.
+        assert!(turned.ray_in_cam(200.0, 112.0).y > 0.0);
+        assert!(turned.ray_in_cam(112.0, 20.0).x > 0.0);
+        let _ = h;
+        // 180 and 270 are two and three such turns; a centre shifts the window.
+        let r180 = EquirectSpec { view: View { rot_ccw_deg: 180, ..View::AXIS }, ..plain };
+        assert!((r180.ray_in_cam(10.5, 20.5) - plain.ray_in_cam(224.0 - 10.5, 224.0 - 20.5)).length() < 1e-12);
+        let r270 = EquirectSpec { view: View { rot_ccw_deg: 270, ..View::AXIS }, ..plain };
+        assert!((r270.ray_in_cam(10.5, 20.5) - plain.ray_in_cam(20.5, 224.0 - 10.5)).length() < 1e-12);
+        let shifted = EquirectSpec { view: View { center_lon_deg: 10.0, center_lat_deg: -5.0, ..View::AXIS }, ..plain };
+        let (l, p) = shifted.lon_lat_rad(112.0, 112.0);
+        assert!((l - 10f64.to_radians()).abs() < 1e-12 && (p + 5f64.to_radians()).abs() < 1e-12);
+        let bad = EquirectSpec { view: View { rot_ccw_deg: 45, ..View::AXIS }, ..plain };
+        assert!(matches!(bad.validate(), Err(RemapError::Spec { field: "view.rot_ccw_deg", .. })));
     }
 
     #[test]
@@ -425,6 +539,7 @@ mod tests {
             height_px: 40,
             fov_h_deg: 180.0,
             fov_v_deg: 180.0,
+            view: View::AXIS,
         };
         let mut out = [RemapEntry::default(); 1600];
         let valid = build_into(&calib, &spec, &mut out).unwrap();

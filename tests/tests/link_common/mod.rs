@@ -61,6 +61,7 @@ pub fn packets(seed: u64, first_sequence: u32, n: usize, t0_ns: u64) -> Vec<Repr
                     joints_in_head_m,
                     rotations,
                     betas,
+                    root_relative: false,
                 })
             };
             Repr {

@@ -69,6 +69,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         height_px: a.size.1,
         fov_h_deg: a.fov.0,
         fov_v_deg: a.fov.1,
+        view: f2m_runtime::remap::View::AXIS,
     };
     let table = RemapTable::build(&calib, &spec).context("building the remap table")?;
     let valid = table.valid_count();

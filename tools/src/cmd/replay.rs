@@ -132,6 +132,9 @@ pub fn run(a: Args) -> Result<()> {
     let (mut corrupt, mut failed, mut done) = (0u32, 0u32, 0u32);
     let mut first_pose_ms = None;
     let (mut sum_mpjpe, mut sum_pa, mut n_gt) = (0.0f64, 0.0f64, 0u32);
+    // rotmat229 graphs: how far each frame's raw matrices were from rotations.
+    let mut rot_devs: Vec<f32> = Vec::new();
+    let mut root_relative = false;
 
     for i in 0..n {
         bar.inc(1);
@@ -156,9 +159,18 @@ pub fn run(a: Args) -> Result<()> {
         for (h, v) in hist.iter_mut().zip([t.remap_us, t.infer_us, t.decode_us, t.total_us()]) {
             h.saturating_record(v.max(1.0) as u64);
         }
-        let gt_joints: Option<Vec<Vec3>> = frame
+        let mut gt_joints: Option<Vec<Vec3>> = frame
             .ground_truth
             .map(|g| g.joints_in_cam_m.iter().map(|j| Vec3::from_array(*j)).collect());
+        if pose.root_relative {
+            // No predicted position: compare with the ground truth moved to its pelvis.
+            root_relative = true;
+            rot_devs.push(pose.raw_rot_dev);
+            if let Some(gt) = gt_joints.as_mut() {
+                let root = gt.first().copied().unwrap_or(Vec3::ZERO);
+                gt.iter_mut().for_each(|j| *j -= root);
+            }
+        }
         let mut err_line = String::new();
         if let Some(gt) = &gt_joints {
             let e = mpjpe(&pose.joints_in_cam_m, gt);
@@ -183,7 +195,7 @@ pub fn run(a: Args) -> Result<()> {
         if let Some(w) = out.as_mut() {
             let aa = pose.pose_axis_angle();
             let j2d: Vec<[f32; 2]> = pose.joints_2d_px.iter().map(|p| p.to_array()).collect();
-            let line = json!({
+            let mut line = json!({
                 "seq": pose.seq,
                 "ts_capture_ns": pose.ts_capture_ns,
                 "joints_in_cam_m": v3(&pose.joints_in_cam_m),
@@ -195,6 +207,14 @@ pub fn run(a: Args) -> Result<()> {
                 "in_view_fraction": pose.in_view_fraction,
                 "latency_us": {"remap": t.remap_us, "infer": t.infer_us, "decode": t.decode_us, "total": t.total_us()},
             });
+            if pose.root_relative {
+                // No position: no cam_t_m, joints relative to the pelvis.
+                if let Some(m) = line.as_object_mut() {
+                    m.remove("cam_t_m");
+                    m.insert("root_relative".into(), json!(true));
+                    m.insert("raw_rot_dev".into(), json!(pose.raw_rot_dev));
+                }
+            }
             writeln!(w, "{line}")?;
         }
         if let Some(dir) = &a.overlay {
@@ -245,9 +265,20 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    if !rot_devs.is_empty() {
+        rot_devs.sort_by(f32::total_cmp);
+        let q = |f: f64| rot_devs[((rot_devs.len() - 1) as f64 * f).round() as usize];
+        println!(
+            "raw rotation matrices (rotmat229) -> nearest rotation, max |M - R|_F per frame: p50 {:.3}, max {:.3} (0 = orthonormal)",
+            q(0.5),
+            q(1.0)
+        );
+        println!("poses are root-relative (no position from this model): no cam_t_m, FLAG_ROOT_RELATIVE on the link");
+    }
     if n_gt > 0 {
         println!(
-            "accuracy over {n_gt} frames with ground truth: MPJPE {:.1} mm, PA-MPJPE {:.1} mm",
+            "accuracy over {n_gt} frames with ground truth{}: MPJPE {:.1} mm, PA-MPJPE {:.1} mm",
+            if root_relative { " (MPJPE root-aligned)" } else { "" },
             sum_mpjpe / n_gt as f64 * 1e3,
             sum_pa / n_gt as f64 * 1e3
         );

@@ -1,6 +1,9 @@
 //! `f2m tables`: build the remap and EPE tables for a calibration and a model (translate
 //! time) and write them as table containers (`docs/tables.md`): `remap.f2mt`, and for
-//! `epe = sphere` `epe_index.f2mt` + `epe.f2mt`, for `learned2d` `epe.f2mt`.
+//! `epe = sphere` `epe_index.f2mt` + `epe.f2mt`, for `learned2d` `epe.f2mt` (`image` and
+//! `none`: no EPE table). The remap covers the model's input view (`fish2mesh.fov_deg`,
+//! `fish2mesh.view_rot_deg`, `fish2mesh.view_center_deg`), which `--fov`, `--view-rot-deg`
+//! and `--view-center-deg` override.
 
 use std::path::{Path, PathBuf};
 
@@ -30,6 +33,20 @@ pub struct Args {
     /// Field of view in degrees, `DEG` or `H,V` (default: the model's `fish2mesh.fov_deg`).
     #[arg(long, value_parser = parse_fov)]
     pub fov: Option<(f64, f64)>,
+    /// Counter-clockwise turn of the window, 0, 90, 180 or 270 degrees (default: the
+    /// model's `fish2mesh.view_rot_deg`, 0 when absent).
+    #[arg(long)]
+    pub view_rot_deg: Option<u16>,
+    /// Centre of the window, `LON,LAT` in degrees (default: the model's
+    /// `fish2mesh.view_center_deg`, the optical axis when absent).
+    #[arg(long, value_parser = parse_center, allow_hyphen_values = true)]
+    pub view_center_deg: Option<(f64, f64)>,
+}
+
+fn parse_center(s: &str) -> Result<(f64, f64), String> {
+    s.split_once(',')
+        .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
+        .ok_or_else(|| format!("expected `LON,LAT` in degrees, found `{s}`"))
 }
 
 /// Write via a temporary file and rename, so a reader never maps a half-written table.
@@ -78,6 +95,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         spec.fov_h_deg = fh;
         spec.fov_v_deg = fv;
     }
+    if let Some(r) = a.view_rot_deg {
+        spec.view.rot_ccw_deg = r;
+    }
+    if let Some((lon, lat)) = a.view_center_deg {
+        spec.view.center_lon_deg = lon;
+        spec.view.center_lat_deg = lat;
+    }
+    if spec.view != meta.view || (spec.fov_h_deg, spec.fov_v_deg) != (meta.fov_h_deg, meta.fov_v_deg) {
+        eprintln!("note: the view differs from the one the model was trained on (its metadata)");
+    }
     let fingerprint = calib.fingerprint();
 
     // Build everything first, so a failure leaves no partial set of tables behind.
@@ -86,11 +113,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "remap.f2mt",
         table.to_table_bytes(&spec, fingerprint, meta.model_id)?,
         format!(
-            "  {} x {} equirect over {} x {} deg from {} x {} ({} lens): {} of {} pixels inside the lens image",
+            "  {} x {} equirect over {} x {} deg, turned {} deg ccw, centred at ({}, {}) deg, from {} x {} ({} lens): {} of {} pixels inside the lens image",
             spec.width_px,
             spec.height_px,
             spec.fov_h_deg,
             spec.fov_v_deg,
+            spec.view.rot_ccw_deg,
+            spec.view.center_lon_deg,
+            spec.view.center_lat_deg,
             calib.width_px,
             calib.height_px,
             calib.lens.model_name(),
@@ -104,7 +134,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     let dim = meta.epe_dim as usize;
     match meta.epe {
-        EpeKind::None => {}
+        EpeKind::None | EpeKind::Image => {}
         EpeKind::Sphere => {
             if epe_spec.tokens() != meta.tokens() {
                 bail!(
@@ -151,8 +181,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             println!("{note}");
         }
     }
-    if meta.epe == EpeKind::None {
-        println!("model epe = none: no EPE tables");
+    match meta.epe {
+        EpeKind::None => println!("model epe = none: no EPE tables"),
+        EpeKind::Image => println!("model epe = image: the learned image-space tensor is inside the graph, no EPE tables"),
+        _ => {}
     }
     Ok(())
 }

@@ -1,0 +1,226 @@
+//! The authors' published checkpoint, converted: parity of the graph tract runs with the
+//! authors' own model code, and the root-relative pipeline path.
+//!
+//! `tests/fixtures/official_reduced.onnx` is `import_official` of the seeded
+//! official-layout checkpoint (`models/fish2mesh/official/random_ckpt.py --config
+//! reduced --seed 0`: the official architecture and key layout, narrow and shallow);
+//! `tests/golden/official_reduced.npz` holds the official `EgoHMR_pos`'s outputs for
+//! seeded RGB8 inputs (`models/fish2mesh/official/make_golden.py`): the 229 values, the
+//! SMPL joints through the open body model with the raw matrices (as the official forward
+//! does, `pose2rot=False`), and with each matrix's nearest rotation (what the runtime
+//! emits). Tolerances: max |tract - official| / max |official| <= 1e-4 on the 229 values,
+//! 1e-4 m on the joints. The same counting allocator as `pipeline_alloc.rs` checks the
+//! rotmat229 decode allocates nothing.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use f2m_runtime::frame::{FrameLayout, PixelFormat};
+use f2m_runtime::infer::{Engine, Shapes};
+use f2m_runtime::lens;
+use f2m_runtime::link::wire::FLAG_ROOT_RELATIVE;
+use f2m_runtime::model::meta::{ModelMeta, OutputForm};
+use f2m_runtime::pipeline::{PipelineBuilder, Pose, TableSource};
+use f2m_runtime::remap::{IMAGENET_MEAN, IMAGENET_STD};
+use f2m_runtime::smpl::npz::Npz;
+use f2m_runtime::smpl::rotation::nearest_rotation;
+use f2m_runtime::smpl::{BodyModel, JointDecoder, Mat3, Vec3, NUM_BETAS, NUM_JOINTS};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! { static ON: Cell<bool> = const { Cell::new(false) }; }
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ON.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ON.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    ALLOCS.store(0, Ordering::SeqCst);
+    ON.with(|c| c.set(true));
+    let r = f();
+    ON.with(|c| c.set(false));
+    (r, ALLOCS.load(Ordering::SeqCst))
+}
+
+const N_OUT: usize = 229;
+const REL_TOL: f64 = 1e-4;
+const JOINT_TOL_M: f64 = 1e-4;
+
+fn fixture() -> std::path::PathBuf {
+    f2m_tests::workspace_root().join("tests/fixtures/official_reduced.onnx")
+}
+
+struct Golden {
+    n: usize,
+    pixels: Vec<i64>,
+    params: Vec<f64>,
+    joints_raw: Vec<f64>,
+    joints_ortho: Vec<f64>,
+    rotations_ortho: Vec<f64>,
+    raw_ortho_dev: Vec<f64>,
+}
+
+fn golden() -> Golden {
+    let mut z = Npz::open(&f2m_tests::golden("official_reduced.npz")).unwrap();
+    let pixels = z.i64("pixels").unwrap();
+    let n = pixels.shape[0];
+    assert_eq!(pixels.shape, [n, 3, 224, 224]);
+    let params = z.f64("params").unwrap();
+    assert_eq!(params.shape, [n, N_OUT]);
+    let joints_raw = z.f64("joints_raw").unwrap();
+    assert_eq!(joints_raw.shape, [n, NUM_JOINTS, 3]);
+    let joints_ortho = z.f64("joints_ortho").unwrap();
+    let rotations_ortho = z.f64("rotations_ortho").unwrap();
+    assert_eq!(rotations_ortho.shape, [n, NUM_JOINTS, 3, 3]);
+    let raw_ortho_dev = z.f64("raw_ortho_dev").unwrap();
+    Golden {
+        n,
+        pixels: pixels.data,
+        params: params.data,
+        joints_raw: joints_raw.data,
+        joints_ortho: joints_ortho.data,
+        rotations_ortho: rotations_ortho.data,
+        raw_ortho_dev: raw_ortho_dev.data,
+    }
+}
+
+/// The 24 row-major raw matrices of a `rotmat229` output.
+fn raw_matrices(p: &[f32]) -> [Mat3; NUM_JOINTS] {
+    core::array::from_fn(|j| {
+        let m: [f32; 9] = core::array::from_fn(|k| p[9 * j + k]);
+        Mat3::from_cols_array(&m).transpose()
+    })
+}
+
+fn worst_joint(got: &[Vec3; NUM_JOINTS], want: &[f64]) -> f64 {
+    got.iter()
+        .enumerate()
+        .map(|(j, p)| {
+            let d = [p.x as f64 - want[3 * j], p.y as f64 - want[3 * j + 1], p.z as f64 - want[3 * j + 2]];
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn tract_matches_the_official_code() {
+    let g = golden();
+    let meta = ModelMeta::from_onnx(fixture()).unwrap();
+    assert_eq!(meta.output, OutputForm::Rotmat229);
+    let mut engine = Engine::load(fixture(), Shapes { input_h: 224, input_w: 224, epe: None }).unwrap();
+    assert_eq!(engine.n_params(), N_OUT);
+    let decoder = JointDecoder::from_body(&BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap());
+    let plane = 224 * 224;
+    println!("sample  params max rel   joints raw (m)   joints ortho (m)   |M-R|_F tract / official");
+    for k in 0..g.n {
+        {
+            let image = engine.image_mut().unwrap();
+            for c in 0..3 {
+                for i in 0..plane {
+                    let p = g.pixels[(k * 3 + c) * plane + i] as f32;
+                    image[c * plane + i] = (p / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+                }
+            }
+        }
+        let mut out = [0f32; N_OUT];
+        engine.run(&mut out).unwrap();
+        let want = &g.params[k * N_OUT..(k + 1) * N_OUT];
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let rel = out.iter().zip(want).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max) / scale;
+
+        let betas: [f32; NUM_BETAS] = core::array::from_fn(|i| out[216 + i]);
+        let raw = raw_matrices(&out);
+        let mut joints = [Vec3::ZERO; NUM_JOINTS];
+        decoder.decode_joints(&betas, &raw, &mut joints).unwrap();
+        let j_raw = worst_joint(&joints, &g.joints_raw[k * 72..(k + 1) * 72]);
+
+        let mut ortho = [Mat3::IDENTITY; NUM_JOINTS];
+        let mut dev = 0.0f64;
+        for j in 0..NUM_JOINTS {
+            ortho[j] = nearest_rotation(raw[j]).unwrap();
+            let d = raw[j] - ortho[j];
+            dev = dev.max((d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared()).sqrt() as f64);
+            let want_r = &g.rotations_ortho[(k * NUM_JOINTS + j) * 9..];
+            let got_r = ortho[j].transpose().to_cols_array(); // row-major
+            for (a, b) in got_r.iter().zip(want_r) {
+                assert!((*a as f64 - b).abs() < 1e-4, "sample {k} joint {j}: nearest rotation differs");
+            }
+        }
+        decoder.decode_joints(&betas, &ortho, &mut joints).unwrap();
+        let j_ortho = worst_joint(&joints, &g.joints_ortho[k * 72..(k + 1) * 72]);
+        println!("{k:6}  {rel:14.3e}  {j_raw:15.3e}  {j_ortho:17.3e}   {dev:.4} / {:.4}", g.raw_ortho_dev[k]);
+        assert!(rel <= REL_TOL, "sample {k}: params max rel {rel:e}");
+        assert!(j_raw <= JOINT_TOL_M, "sample {k}: raw-matrix joints differ by {j_raw:e} m");
+        assert!(j_ortho <= JOINT_TOL_M, "sample {k}: orthonormalised joints differ by {j_ortho:e} m");
+        assert!((dev - g.raw_ortho_dev[k]).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn pipeline_marks_the_pose_root_relative() {
+    let calib_path = f2m_tests::workspace_root().join("calib/default.toml");
+    let calib = lens::file::load(&calib_path).unwrap();
+    let (w, h) = (calib.width_px, calib.height_px);
+    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
+    let builder = PipelineBuilder {
+        model: fixture(),
+        calibration: calib,
+        calibration_name: calib_path.display().to_string(),
+        decoder: JointDecoder::from_body(&body),
+        tables: TableSource::Build,
+    };
+    let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w };
+    let (mut pipeline, report) = builder.build(layout).unwrap();
+    assert_eq!(report.input_hw, (224, 224));
+    assert_eq!(pipeline.output_form(), OutputForm::Rotmat229);
+    let frame: Vec<u8> = (0..(2 * w * h) as usize).map(|i| (i * 7 % 251) as u8).collect();
+    let mut pose = Pose::default();
+    pipeline.process(&layout, &frame, 0, 5, &mut pose).unwrap();
+    let (r, allocs_full) = counted(|| pipeline.process(&layout, &frame, 1, 6, &mut pose));
+    r.unwrap();
+    let mut params = [0f32; N_OUT];
+    let (r, allocs_bare) = counted(|| pipeline.engine_mut().run(&mut params));
+    r.unwrap();
+    assert_eq!(allocs_full, allocs_bare, "the rotmat229 decode allocated");
+
+    assert!(pose.root_relative && pose.cam_t_m == Vec3::ZERO);
+    assert_eq!(pose.joints_in_cam_m[0], Vec3::ZERO);
+    assert!(pose.joints_in_cam_m.iter().all(|j| j.is_finite()));
+    assert!(pose.joints_2d_px.iter().all(|p| p.is_nan()));
+    assert!(pose.raw_rot_dev > 0.1, "random weights give far-from-orthonormal matrices");
+    for r in &pose.rotations {
+        assert!((r.determinant() - 1.0).abs() < 1e-5);
+        assert!((*r * r.transpose() - Mat3::IDENTITY).abs_diff_eq(Mat3::ZERO, 1e-5));
+    }
+    // The head-frame joints are the camera-frame ones turned by the mount, not moved.
+    let head_rot = Mat3::from(pipeline.calibration().cam_from_head.head_from_cam().matrix3);
+    for j in 0..NUM_JOINTS {
+        assert!((pose.joints_in_head_m[j] - head_rot * pose.joints_in_cam_m[j]).length() < 1e-5);
+    }
+    let packet = pipeline.link_packet(&pose);
+    assert!(packet.root_relative);
+    let repr = f2m_runtime::link::wire::Repr {
+        sequence: 1,
+        ts_emit_ns: 7,
+        message: f2m_runtime::link::wire::Message::Pose(packet),
+    };
+    assert_ne!(repr.message.flags() & FLAG_ROOT_RELATIVE, 0);
+}
