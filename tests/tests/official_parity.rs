@@ -193,13 +193,21 @@ fn pipeline_marks_the_pose_root_relative() {
     assert_eq!(pipeline.output_form(), OutputForm::Rotmat229);
     let frame: Vec<u8> = (0..(2 * w * h) as usize).map(|i| (i * 7 % 251) as u8).collect();
     let mut pose = Pose::default();
-    pipeline.process(&layout, &frame, 0, 5, &mut pose).unwrap();
-    let (r, allocs_full) = counted(|| pipeline.process(&layout, &frame, 1, 6, &mut pose));
-    r.unwrap();
+    // tract's own scratch space grows over the first runs: warm up, then compare each
+    // frame with a bare run of the same graph (as pipeline_alloc.rs does).
+    for s in 0..3 {
+        pipeline.process(&layout, &frame, s, 5, &mut pose).unwrap();
+    }
     let mut params = [0f32; N_OUT];
-    let (r, allocs_bare) = counted(|| pipeline.engine_mut().run(&mut params));
-    r.unwrap();
-    assert_eq!(allocs_full, allocs_bare, "the rotmat229 decode allocated");
+    let mut worst_extra = i64::MIN;
+    for s in 0..4 {
+        let (r, allocs_full) = counted(|| pipeline.process(&layout, &frame, 10 + s, 6, &mut pose));
+        r.unwrap();
+        let (r, allocs_bare) = counted(|| pipeline.engine_mut().run(&mut params));
+        r.unwrap();
+        worst_extra = worst_extra.max(allocs_full as i64 - allocs_bare as i64);
+    }
+    assert!(worst_extra <= 0, "the rotmat229 pipeline allocated {worst_extra} blocks beyond tract's own");
 
     assert!(pose.root_relative && pose.cam_t_m == Vec3::ZERO);
     assert_eq!(pose.joints_in_cam_m[0], Vec3::ZERO);
