@@ -14,7 +14,7 @@ use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::recording::{
     FrameLayout, GroundTruth, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions,
 };
-use f2m_runtime::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper};
+use f2m_runtime::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper, View};
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
 use f2m_runtime::table::TableFile;
 
@@ -225,6 +225,13 @@ fn remapper(
             height_px: oh,
             fov_h_deg: f64::from(h.params[2]) / 1000.0,
             fov_v_deg: f64::from(h.params[3]) / 1000.0,
+            // params 4..7: the view's turn and centre (millidegrees as i32 bits), as
+            // `RemapTable::encode` writes them
+            view: View {
+                rot_ccw_deg: h.params[4] as u16,
+                center_lon_deg: f64::from(h.params[5] as i32) / 1000.0,
+                center_lat_deg: f64::from(h.params[6] as i32) / 1000.0,
+            },
         };
         (table, spec, format!("runtime Remapper, table {}", path.display()))
     } else if let Some(model) = &a.model {
