@@ -1154,7 +1154,7 @@ mod tests {
             Err(DecodeError::BadFlags {
                 kind: Kind::Pose,
                 found: 0x8000,
-                allowed: 3
+                allowed: FLAG_ROTATIONS | FLAG_BETAS | FLAG_ROOT_RELATIVE
             })
         );
         let mut bytes = STATUS_BYTES;
