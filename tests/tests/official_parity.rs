@@ -11,6 +11,11 @@
 //! emits). Tolerances: max |tract - official| / max |official| <= 1e-4 on the 229 values,
 //! 1e-4 m on the joints. The same counting allocator as `pipeline_alloc.rs` checks the
 //! rotmat229 decode allocates nothing.
+//!
+//! The full published configuration (a ~30 MB graph, not committed) is checked by hand
+//! with the same test: `F2M_OFFICIAL_ONNX=o.onnx F2M_OFFICIAL_GOLDEN=golden_full.npz
+//! cargo test --release -p f2m-tests --test official_parity tract_matches` (both written
+//! by the commands in `docs/official-checkpoint.md`, "Parity").
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -65,7 +70,10 @@ const REL_TOL: f64 = 1e-4;
 const JOINT_TOL_M: f64 = 1e-4;
 
 fn fixture() -> std::path::PathBuf {
-    f2m_tests::workspace_root().join("tests/fixtures/official_reduced.onnx")
+    match std::env::var_os("F2M_OFFICIAL_ONNX") {
+        Some(p) => p.into(),
+        None => f2m_tests::workspace_root().join("tests/fixtures/official_reduced.onnx"),
+    }
 }
 
 struct Golden {
@@ -79,7 +87,11 @@ struct Golden {
 }
 
 fn golden() -> Golden {
-    let mut z = Npz::open(&f2m_tests::golden("official_reduced.npz")).unwrap();
+    let path = match std::env::var_os("F2M_OFFICIAL_GOLDEN") {
+        Some(p) => p.into(),
+        None => f2m_tests::golden("official_reduced.npz"),
+    };
+    let mut z = Npz::open(&path).unwrap();
     let pixels = z.i64("pixels").unwrap();
     let n = pixels.shape[0];
     assert_eq!(pixels.shape, [n, 3, 224, 224]);
