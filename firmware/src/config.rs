@@ -24,6 +24,36 @@ struct FileConfig {
     pace: Option<bool>,
     slow_ms: Option<u64>,
     camera: Option<CameraFile>,
+    allow_remote_osc: Option<bool>,
+    filter: Option<FilterFile>,
+    vrchat: Option<VrChatFile>,
+    vmc: Option<VmcFile>,
+}
+
+/// `[filter]`: the One Euro filter (`f2m_runtime::filter`) on the joints and rotations
+/// sent; on by default for the OSC links, off for the project's own link.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FilterFile {
+    enabled: Option<bool>,
+    joints_min_cutoff_hz: Option<f32>,
+    joints_beta: Option<f32>,
+    rotations_min_cutoff_hz: Option<f32>,
+    rotations_beta: Option<f32>,
+    d_cutoff_hz: Option<f32>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VrChatFile {
+    /// `part=N,...` (`f2m_runtime::link::avatar::TrackerMap::parse`).
+    trackers: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VmcFile {
+    root_height_m: Option<f32>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -108,6 +138,9 @@ pub struct Config {
     pub pace: bool,
     pub slow_ms: Option<u64>,
     pub camera: CameraConfig,
+    /// The smoothing applied to poses before they are sent; `None`: off.
+    pub filter: Option<f2m_runtime::filter::FilterParams>,
+    pub osc: f2m_runtime::link::osc::OscOptions,
 }
 
 /// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
@@ -172,7 +205,51 @@ impl Partial {
                 (m, Some(note))
             }
         };
+        let ff = f.filter.unwrap_or_default();
+        let enabled = match (cli.filter.as_deref(), ff.enabled) {
+            (Some("on"), _) => true,
+            (Some("off"), _) => false,
+            (Some(other), _) => bail!("--filter `{other}`: expected `on` or `off`"),
+            (None, Some(e)) => e,
+            (None, None) => link.is_osc(),
+        };
+        let filter = if enabled {
+            let mut p = f2m_runtime::filter::FilterParams::DEFAULT;
+            let set = |dst: &mut f32, v: Option<f32>| {
+                if let Some(v) = v {
+                    *dst = v;
+                }
+            };
+            set(&mut p.joints.min_cutoff_hz, ff.joints_min_cutoff_hz);
+            set(&mut p.joints.beta, ff.joints_beta);
+            set(&mut p.rotations.min_cutoff_hz, ff.rotations_min_cutoff_hz);
+            set(&mut p.rotations.beta, ff.rotations_beta);
+            if let Some(d) = ff.d_cutoff_hz {
+                p.joints.d_cutoff_hz = d;
+                p.rotations.d_cutoff_hz = d;
+            }
+            f2m_runtime::filter::PoseFilter::new(p).map_err(|e| anyhow::anyhow!("{name}: [filter]: {e}"))?;
+            Some(p)
+        } else {
+            None
+        };
+        let mut osc = f2m_runtime::link::osc::OscOptions {
+            allow_remote: f.allow_remote_osc.unwrap_or(false),
+            ..Default::default()
+        };
+        if let Some(t) = f.vrchat.and_then(|v| v.trackers) {
+            osc.trackers = f2m_runtime::link::avatar::TrackerMap::parse(&t)
+                .map_err(|e| anyhow::anyhow!("{name}: [vrchat] trackers `{t}`: {e}"))?;
+        }
+        if let Some(h) = f.vmc.and_then(|v| v.root_height_m) {
+            if !h.is_finite() {
+                bail!("{name}: [vmc] root_height_m: expected a finite number of metres");
+            }
+            osc.root_height_m = h;
+        }
         Ok(Config {
+            filter,
+            osc,
             source,
             link,
             model,

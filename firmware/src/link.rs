@@ -4,18 +4,30 @@
 //! buffer drops the packet and counts it). `--link serial:<path>[@baud]` writes COBS
 //! frames: to a UART through `linux-embedded-hal`'s `Serial` (any `embedded_hal_nb`
 //! serial writer, adapted to `embedded_io::Write` here), or, for a path that is not a
-//! tty (a qemu chardev file, a FIFO), straight to the file.
+//! tty (a qemu chardev file, a FIFO), straight to the file. `--link vmc:<host>:<port>` and
+//! `--link vrchat:<host>:<port>` drive avatar apps over OSC (`f2m_runtime::link::osc`,
+//! `docs/interop.md`): loopback only unless `allow_remote_osc = true` in the config.
 
 use std::io::Write as _;
 use std::path::PathBuf;
 
-use f2m_runtime::link::{FramedWriter, Message, UdpLink};
+use f2m_runtime::link::osc::{OscLink, OscOptions, OscProtocol};
+use f2m_runtime::link::{FramedWriter, Message, TrackingState, UdpLink};
 
 /// The `--link` argument.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LinkSpec {
     Udp { peer: String },
     Serial { path: PathBuf, baud: u32 },
+    /// An avatar app over OSC: VMC or VRChat's trackers.
+    Osc { protocol: OscProtocol, peer: String },
+}
+
+impl LinkSpec {
+    /// Whether the link goes to an avatar app (where the filter is on by default).
+    pub fn is_osc(&self) -> bool {
+        matches!(self, LinkSpec::Osc { .. })
+    }
 }
 
 impl std::str::FromStr for LinkSpec {
@@ -26,6 +38,15 @@ impl std::str::FromStr for LinkSpec {
                 return Err(format!("--link `{s}`: expected `udp:<host>:<port>`"));
             }
             Ok(LinkSpec::Udp { peer: p.to_string() })
+        } else if let Some((protocol, p)) = s
+            .strip_prefix("vmc:")
+            .map(|p| (OscProtocol::Vmc, p))
+            .or_else(|| s.strip_prefix("vrchat:").map(|p| (OscProtocol::VrChat, p)))
+        {
+            if p.rsplit_once(':').is_none_or(|(h, port)| h.is_empty() || port.parse::<u16>().is_err()) {
+                return Err(format!("--link `{s}`: expected `{}:<host>:<port>`", protocol.name()));
+            }
+            Ok(LinkSpec::Osc { protocol, peer: p.to_string() })
         } else if let Some(p) = s.strip_prefix("serial:") {
             let (path, baud) = match p.rsplit_once('@') {
                 Some((path, b)) => (
@@ -41,7 +62,7 @@ impl std::str::FromStr for LinkSpec {
             Ok(LinkSpec::Serial { path: PathBuf::from(path), baud })
         } else {
             Err(format!(
-                "--link `{s}`: expected `udp:<host>:<port>` or `serial:<path>[@baud]`"
+                "--link `{s}`: expected `udp:<host>:<port>`, `serial:<path>[@baud]`, `vmc:<host>:<port>` or `vrchat:<host>:<port>`"
             ))
         }
     }
@@ -110,6 +131,8 @@ pub enum Link {
     Udp(UdpLink),
     File(FramedWriter<StdWrite<std::fs::File>>),
     Uart(FramedWriter<NbSerial<linux_embedded_hal::Serial>>),
+    /// `origin_ns`: the monotonic time the link opened (VMC's `/VMC/Ext/T` counts from it).
+    Osc { link: OscLink, origin_ns: u64 },
 }
 
 fn is_tty(path: &std::path::Path) -> bool {
@@ -119,8 +142,11 @@ fn is_tty(path: &std::path::Path) -> bool {
 }
 
 impl Link {
-    pub fn open(spec: &LinkSpec) -> Result<Link, String> {
+    pub fn open(spec: &LinkSpec, osc: OscOptions) -> Result<Link, String> {
         match spec {
+            LinkSpec::Osc { protocol, peer } => OscLink::connect(*protocol, peer, osc)
+                .map(|link| Link::Osc { link, origin_ns: f2m_runtime::link::clock::monotonic_now_ns() })
+                .map_err(|e| e.to_string()),
             LinkSpec::Udp { peer } => UdpLink::connect(peer).map(Link::Udp).map_err(|e| e.to_string()),
             LinkSpec::Serial { path, baud } if is_tty(path) => {
                 let s = linux_embedded_hal::Serial::open(path.display().to_string(), *baud)
@@ -145,13 +171,23 @@ impl Link {
             Link::Udp(u) => u.send(ts_emit_ns, m).map_err(|e| e.to_string()),
             Link::File(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
             Link::Uart(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
+            Link::Osc { link, origin_ns } => {
+                let time_s = ts_emit_ns.saturating_sub(*origin_ns) as f32 * 1e-9;
+                let sent = match m {
+                    Message::Pose(p) => link.send_pose(p, time_s),
+                    Message::Status(st) => link.send_status(st.state == TrackingState::Tracking, time_s),
+                    // Avatar apps have no liveness message of their own.
+                    Message::Heartbeat(_) => Ok(0),
+                };
+                sent.map(|n| n as u32).map_err(|e| e.to_string())
+            }
         }
     }
 
     /// Push everything handed to the link out (on shutdown).
     pub fn flush(&mut self) -> Result<(), String> {
         match self {
-            Link::Udp(_) => Ok(()),
+            Link::Udp(_) | Link::Osc { .. } => Ok(()),
             Link::File(w) => {
                 w.flush().map_err(|e| format!("{e:?}"))?;
                 w.inner_mut().0.sync_all().map_err(|e| e.to_string())

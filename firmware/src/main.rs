@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! fish2meshd --source <v4l:/dev/videoN | recording:<path>>
-//!            --link <udp:<host>:<port> | serial:<path>[@baud]>
+//!            --link <udp:<host>:<port> | serial:<path>[@baud] | vmc:<host>:<port> | vrchat:<host>:<port>>
 //!            [--config <file.toml>] [--frames N] [...]
 //! ```
 //!
@@ -43,7 +43,10 @@ struct Cli {
     /// `v4l:/dev/videoN` or `recording:<path>`.
     #[arg(long)]
     source: Option<SourceSpec>,
-    /// `udp:<host>:<port>` or `serial:<path>[@baud]`.
+    /// `udp:<host>:<port>`, `serial:<path>[@baud]`, or an avatar app over OSC:
+    /// `vmc:<host>:<port>` (VMC, e.g. 127.0.0.1:39539), `vrchat:<host>:<port>` (VRChat's
+    /// OSC trackers, e.g. 127.0.0.1:9000). OSC links are loopback only unless the config
+    /// says `allow_remote_osc = true`.
     #[arg(long)]
     link: Option<LinkSpec>,
     /// TOML configuration; flags given here override it.
@@ -87,6 +90,10 @@ struct Cli {
     /// tracking, 1 Hz blink without camera, 4 Hz on error.
     #[arg(long)]
     led: Option<String>,
+    /// Smooth the poses sent with the One Euro filter (`[filter]` in the config sets its
+    /// parameters): default on for `vmc:` / `vrchat:` links, off for the joints link.
+    #[arg(long, value_name = "on|off")]
+    filter: Option<String>,
     /// Print one line per pose on stderr.
     #[arg(long, short)]
     verbose: bool,
@@ -215,7 +222,11 @@ fn run() -> Result<()> {
     if let Some(note) = &cfg.model_note {
         eprintln!("fish2meshd: shipped default graph for this CPU ({note}); --model or `model` in the config picks another");
     }
-    let mut link = Link::open(&cfg.link).map_err(anyhow::Error::msg).context("opening the link")?;
+    let mut link = Link::open(&cfg.link, cfg.osc).map_err(anyhow::Error::msg).context("opening the link")?;
+    let mut filter = match cfg.filter {
+        Some(p) => Some(f2m_runtime::filter::PoseFilter::new(p)?),
+        None => None,
+    };
 
     let shared = Arc::new(Shared {
         state: AtomicU8::new(TrackingState::Tracking as u8),
@@ -327,6 +338,9 @@ fn run() -> Result<()> {
         }
         if state != last_state {
             status_due = true;
+            if let Some(f) = filter.as_mut() {
+                f.reset();
+            }
             last_state = state;
         }
         let now = Instant::now();
@@ -370,7 +384,10 @@ fn run() -> Result<()> {
             eprintln!("fish2meshd: frame {}: {e}", info.seq);
             continue;
         }
-        let packet = pipeline.link_packet(&pose);
+        let mut packet = pipeline.link_packet(&pose);
+        if let Some(f) = filter.as_mut() {
+            f.apply_link_pose(&mut packet);
+        }
         let ts_emit_ns = monotonic_now_ns();
         match link.send(ts_emit_ns, &Message::Pose(packet)) {
             Ok(_) => {}

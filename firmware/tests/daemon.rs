@@ -118,7 +118,10 @@ fn emits_every_frame_then_stops() {
     for p in &r.poses {
         assert!(p.joints_in_head_m.iter().flatten().all(|v| v.is_finite()));
         assert!(p.rotations.is_some() && p.betas.is_some());
-        assert!((0.0..=1.0).contains(&p.confidence));
+        // The shipped graph has no `joints_aux` output: the confidence is unknown, never
+        // the in-view fraction; the in-view mask comes with every pose.
+        assert!((0.0..=1.0).contains(&p.confidence) || p.confidence == f2m_runtime::link::CONFIDENCE_UNKNOWN);
+        assert!(p.in_view_mask.is_some_and(|m| m < 1 << 24));
     }
     assert_eq!(summary_count(&stderr, "poses"), Some(4), "{stderr}");
 }

@@ -22,6 +22,12 @@ use tract_onnx::prelude::*;
 
 /// Length of the `params` output.
 pub const N_PARAMS: usize = 157;
+/// Name of the optional auxiliary output: f32 `[1, 24, 3]`, the 24 SMPL joints relative
+/// to the pelvis joint, camera-frame axes, metres, from an auxiliary head
+/// (`ARCHITECTURE.md`, "Model graph"). The pipeline's confidence comes from it.
+pub const JOINTS_AUX_OUTPUT: &str = "joints_aux";
+/// Length of the `joints_aux` output.
+pub const N_JOINTS_AUX: usize = 72;
 
 /// The two forms of a shipped graph (`models/edge/edge_f32.onnx`, `edge_int8.onnx`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,6 +106,8 @@ pub enum EngineError {
     InputCount { path: PathBuf, expected: usize, found: usize },
     #[error("{path}: output `params` has {found} values, expected {expected}")]
     OutputLen { path: PathBuf, expected: usize, found: usize },
+    #[error("{path}: output `joints_aux` has {found} values, expected {expected} (f32 [1, 24, 3])")]
+    AuxLen { path: PathBuf, expected: usize, found: usize },
     #[error("{path}: cannot optimise the graph for input image {h}x{w}: {source:#}")]
     Optimise { path: PathBuf, h: usize, w: usize, source: TractError },
     #[error("epe tensor: expected [1, {tokens}, {dim}] ({} values), found {found} values", tokens * dim)]
@@ -130,6 +138,9 @@ pub struct Engine {
     image: Arc<Tensor>,
     epe: Option<TValue>,
     shapes: Shapes,
+    /// Index of the `joints_aux` output, when the graph has one.
+    aux_output: Option<usize>,
+    joints_aux: [f32; N_JOINTS_AUX],
 }
 
 fn is_nnef(path: &Path) -> bool {
@@ -172,7 +183,25 @@ impl Engine {
             m.into_typed().map_err(opt)?
         };
         let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
+        let aux_output = typed
+            .output_outlets()
+            .map_err(opt)?
+            .iter()
+            .position(|o| typed.outlet_label(*o) == Some(JOINTS_AUX_OUTPUT) || typed.node(o.node).name == JOINTS_AUX_OUTPUT)
+            .filter(|&i| i > 0);
         let optimised = typed.into_optimized().map_err(opt)?;
+        if let Some(i) = aux_output {
+            let n: usize = optimised
+                .output_fact(i)
+                .map_err(opt)?
+                .shape
+                .as_concrete()
+                .map(|d| d.iter().product())
+                .unwrap_or(0);
+            if n != N_JOINTS_AUX {
+                return Err(EngineError::AuxLen { path, expected: N_JOINTS_AUX, found: n });
+            }
+        }
         let out_len: usize = optimised
             .output_fact(0)
             .map_err(opt)?
@@ -186,7 +215,7 @@ impl Engine {
         let plan = optimised.into_runnable().map_err(opt)?;
         let state = plan.spawn().map_err(opt)?;
         let image = Arc::new(Tensor::zero::<f32>(&[1, 3, h, w]).map_err(opt)?);
-        Ok(Engine { path, plan, state, image, epe: None, shapes })
+        Ok(Engine { path, plan, state, image, epe: None, shapes, aux_output, joints_aux: [0.0; N_JOINTS_AUX] })
     }
 
     pub fn path(&self) -> &Path {
@@ -195,6 +224,12 @@ impl Engine {
 
     pub fn shapes(&self) -> Shapes {
         self.shapes
+    }
+
+    /// The `joints_aux` output of the last run (pelvis-relative joints, camera axes,
+    /// metres, `[x, y, z]` per joint), when the graph has that output.
+    pub fn joints_aux(&self) -> Option<&[f32; N_JOINTS_AUX]> {
+        self.aux_output.map(|_| &self.joints_aux)
     }
 
     /// Set the EPE input once (from its table); every run shares it.
@@ -240,6 +275,19 @@ impl Engine {
             });
         }
         params.copy_from_slice(view);
+        if let Some(i) = self.aux_output {
+            let aux = outputs
+                .get(i)
+                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `joints_aux` output")))?;
+            let arr = aux.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
+            let view = arr
+                .as_slice()
+                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`joints_aux` is not contiguous")))?;
+            if view.len() != N_JOINTS_AUX {
+                return Err(EngineError::AuxLen { path: self.path.clone(), expected: N_JOINTS_AUX, found: view.len() });
+            }
+            self.joints_aux.copy_from_slice(view);
+        }
         Ok(())
     }
 

@@ -10,7 +10,9 @@
 //! - [`table`]: the versioned, checksummed container in which tables are stored in flash.
 //! - [`smpl`]: rotation helpers, the compact joint decoder (`no_std`, no allocation) and
 //!   full-mesh linear blend skinning (`std`).
-//! - [`link`]: the joints packet (`Packet`/`Repr`) and COBS byte framing. `no_std`.
+//! - [`link`]: the joints packet (`Packet`/`Repr`) and COBS byte framing. `no_std`; the
+//!   avatar-app links (VMC and VRChat over OSC) need `std`.
+//! - [`filter`]: the One Euro filter on joints and rotations. `no_std`, no allocation.
 //! - [`frame`]: pixel formats (YUYV, GREY, RGB24, MJPEG) and their conversion to RGB8.
 //! - [`recording`]: the crash-safe recording format (`std`).
 //! - [`model`] and [`pipeline`]: tract inference and the end-to-end frame -> pose path
@@ -24,6 +26,7 @@
 pub(crate) const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 pub mod epe;
+pub mod filter;
 pub mod frame;
 pub mod lens;
 pub mod link;

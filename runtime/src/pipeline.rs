@@ -80,10 +80,26 @@ pub struct Pose {
     pub betas: [f32; NUM_BETAS],
     /// Root translation in the camera frame, metres.
     pub cam_t_m: Vec3,
-    /// Fraction of joints whose projection falls inside the image. The model has no
-    /// uncertainty head; this is what the link's confidence field carries.
+    /// Fraction of joints whose projection falls inside the image.
     pub in_view_fraction: f32,
+    /// Bit `j` set: joint `j` projects inside the image (the link's in-view mask).
+    pub in_view_mask: u32,
+    /// Mean distance, metres, between the decoded joints relative to the pelvis and the
+    /// graph's `joints_aux` output; `None` when the graph has no such output.
+    pub aux_disagreement_m: Option<f32>,
+    /// [`confidence_from_disagreement`] of `aux_disagreement_m`; `None`: unknown.
+    pub confidence: Option<f32>,
     pub times: StageTimes,
+}
+
+/// The length scale of the confidence, metres: a disagreement of 8 cm is confidence 1/e.
+pub const CONFIDENCE_SCALE_M: f32 = 0.08;
+
+/// The confidence of a pose from the mean distance `d` (metres) between its decoded
+/// pelvis-relative joints and the auxiliary joint head: `exp(-d / 0.08 m)`, 1 at full
+/// agreement, strictly decreasing, in `(0, 1]` (`PROTOCOL.md`, "Confidence").
+pub fn confidence_from_disagreement(d_m: f32) -> f32 {
+    libm::expf(-d_m.max(0.0) / CONFIDENCE_SCALE_M).clamp(0.0, 1.0)
 }
 
 impl Default for Pose {
@@ -98,6 +114,9 @@ impl Default for Pose {
             betas: [0.0; NUM_BETAS],
             cam_t_m: Vec3::ZERO,
             in_view_fraction: 0.0,
+            in_view_mask: 0,
+            aux_disagreement_m: None,
+            confidence: None,
             times: StageTimes::default(),
         }
     }
@@ -177,8 +196,9 @@ impl Pipeline {
 
     /// The joints-link packet of `pose` (`PROTOCOL.md`): joints in the head frame,
     /// rotations as unit quaternions with the global orientation moved into the head frame
-    /// (the others are relative to their parents and unchanged), betas, and the in-view
-    /// fraction as the confidence. No allocation.
+    /// (the others are relative to their parents and unchanged), betas, the in-view mask,
+    /// and the confidence ([`CONFIDENCE_UNKNOWN`](crate::link::wire::CONFIDENCE_UNKNOWN)
+    /// when the graph has no `joints_aux` output). No allocation.
     pub fn link_packet(&self, pose: &Pose) -> crate::link::Pose {
         let head_rot = Mat3::from(self.head_from_cam.matrix3);
         let mut joints = [[0.0f32; 3]; NUM_JOINTS];
@@ -192,10 +212,14 @@ impl Pipeline {
         }
         crate::link::Pose {
             ts_capture_ns: pose.ts_capture_ns,
-            confidence: pose.in_view_fraction.clamp(0.0, 1.0),
+            confidence: match pose.confidence {
+                Some(c) if c.is_finite() => c.clamp(0.0, 1.0),
+                _ => crate::link::wire::CONFIDENCE_UNKNOWN,
+            },
             joints_in_head_m: joints,
             rotations: Some(rotations),
             betas: Some(pose.betas),
+            in_view_mask: Some(pose.in_view_mask),
         }
     }
 
@@ -258,6 +282,7 @@ impl Pipeline {
             .map_err(|e| PipelineError::Output { seq, what: e.to_string() })?;
         let (w, h) = (self.calib.width_px as f32, self.calib.height_px as f32);
         let mut in_view = 0u32;
+        let mut mask = 0u32;
         for j in 0..NUM_JOINTS {
             let in_cam = self.joints_body_m[j] + out.cam_t_m;
             out.joints_in_cam_m[j] = in_cam;
@@ -265,10 +290,21 @@ impl Pipeline {
             let px = self.calib.lens.project(in_cam).unwrap_or(Vec2::NAN);
             if px.x >= 0.0 && px.y >= 0.0 && px.x < w && px.y < h {
                 in_view += 1;
+                mask |= 1 << j;
             }
             out.joints_2d_px[j] = px;
         }
         out.in_view_fraction = in_view as f32 / NUM_JOINTS as f32;
+        out.in_view_mask = mask;
+        out.aux_disagreement_m = self.engine.joints_aux().map(|aux| {
+            let pelvis = out.joints_in_cam_m[0];
+            let mut sum = 0.0f32;
+            for (j, a) in out.joints_in_cam_m.iter().zip(aux.chunks_exact(3)) {
+                sum += (*j - pelvis - Vec3::new(a[0], a[1], a[2])).length();
+            }
+            sum / NUM_JOINTS as f32
+        });
+        out.confidence = out.aux_disagreement_m.map(confidence_from_disagreement);
         Ok(())
     }
 }

@@ -46,6 +46,7 @@ fn repr_of(fields: &Value) -> Repr {
             betas: fields
                 .get("betas")
                 .map(|b| <[f32; BETA_COUNT]>::try_from(f32s(b)).unwrap()),
+            in_view_mask: fields.get("in_view_mask").map(|m| m.as_u64().unwrap() as u32),
         }),
         "heartbeat" => Message::Heartbeat(Heartbeat {
             frames_captured: u("frames_captured") as u32,
@@ -95,7 +96,7 @@ fn cases() -> Vec<(String, Repr, Vec<u8>, Vec<u8>)> {
 #[test]
 fn packets_match_the_peer_bytes() {
     let cases = cases();
-    assert_eq!(cases.len(), 6);
+    assert_eq!(cases.len(), 8);
     let mut buf = [0u8; MAX_PACKET_LEN];
     for (name, repr, packet, _) in &cases {
         assert_eq!(repr.buffer_len(), packet.len(), "{name}");

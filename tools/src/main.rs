@@ -46,6 +46,8 @@ enum Cmd {
     Eval(cmd::eval::Args),
     /// Compare two runs of the same input pose by pose (e.g. aarch64 vs x86), within a tolerance.
     Compare(cmd::compare::Args),
+    /// Export poses for animation tools: `export bvh <replay.jsonl | recording> --out x.bvh`.
+    Export(cmd::export::Args),
 }
 
 fn main() -> ExitCode {
@@ -70,6 +72,7 @@ fn main() -> ExitCode {
         Cmd::Profile(a) => cmd::profile::run(a),
         Cmd::Eval(a) => cmd::eval::run(a),
         Cmd::Compare(a) => cmd::compare::run(a),
+        Cmd::Export(a) => cmd::export::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -133,3 +133,102 @@ pub fn build_pipeline(
         .with_context(|| format!("building the pipeline for model {}", model.display()))?;
     Ok(Built { pipeline, report })
 }
+
+/// The One Euro filter on the command line (`f2m_runtime::filter`), shared by `replay`,
+/// `eval` and `export bvh`. Unset parameters keep `FilterParams::DEFAULT`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct FilterArgs {
+    /// One Euro smoothing of joints and rotations: `on` or `off`. Default: on when
+    /// poses go to an avatar app (`--link vmc:` / `vrchat:`), off otherwise (evaluation).
+    #[arg(long, value_name = "on|off")]
+    pub filter: Option<String>,
+    /// Joints: cutoff at rest, Hz (lower: smoother, more lag).
+    #[arg(long, value_name = "HZ")]
+    pub filter_min_cutoff_hz: Option<f32>,
+    /// Joints: cutoff increase per m/s of speed (higher: less lag when moving fast).
+    #[arg(long)]
+    pub filter_beta: Option<f32>,
+    /// Rotations: cutoff at rest, Hz.
+    #[arg(long, value_name = "HZ")]
+    pub filter_rot_min_cutoff_hz: Option<f32>,
+    /// Rotations: cutoff increase per 1/s of quaternion rate.
+    #[arg(long)]
+    pub filter_rot_beta: Option<f32>,
+    /// Cutoff of the speed estimate (joints and rotations), Hz.
+    #[arg(long, value_name = "HZ")]
+    pub filter_d_cutoff_hz: Option<f32>,
+}
+
+impl FilterArgs {
+    /// The filter's parameters, or `None` when it is off (`default_on` when `--filter`
+    /// is not given).
+    pub fn params(&self, default_on: bool) -> Result<Option<f2m_runtime::filter::FilterParams>> {
+        let on = match self.filter.as_deref() {
+            None => default_on,
+            Some("on") => true,
+            Some("off") => false,
+            Some(other) => anyhow::bail!("--filter `{other}`: expected `on` or `off`"),
+        };
+        if !on {
+            return Ok(None);
+        }
+        let mut p = f2m_runtime::filter::FilterParams::DEFAULT;
+        let set = |dst: &mut f32, v: Option<f32>| {
+            if let Some(v) = v {
+                *dst = v;
+            }
+        };
+        set(&mut p.joints.min_cutoff_hz, self.filter_min_cutoff_hz);
+        set(&mut p.joints.beta, self.filter_beta);
+        set(&mut p.rotations.min_cutoff_hz, self.filter_rot_min_cutoff_hz);
+        set(&mut p.rotations.beta, self.filter_rot_beta);
+        set(&mut p.joints.d_cutoff_hz, self.filter_d_cutoff_hz);
+        set(&mut p.rotations.d_cutoff_hz, self.filter_d_cutoff_hz);
+        f2m_runtime::filter::PoseFilter::new(p).map_err(|e| anyhow::anyhow!("--filter-*: {e}"))?;
+        Ok(Some(p))
+    }
+}
+
+/// `--link vmc:<host>:<port>` / `vrchat:<host>:<port>` and their options.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct OscArgs {
+    /// Also drive an avatar app with the poses: `vmc:<host>:<port>` (VMC, e.g.
+    /// 127.0.0.1:39539) or `vrchat:<host>:<port>` (VRChat's OSC trackers, e.g.
+    /// 127.0.0.1:9000). Loopback only unless --allow-remote-osc (`docs/interop.md`).
+    #[arg(long, value_name = "vmc:HOST:PORT|vrchat:HOST:PORT")]
+    pub link: Option<String>,
+    /// Allow an OSC destination that is not a loopback address (OSC is plaintext).
+    #[arg(long)]
+    pub allow_remote_osc: bool,
+    /// VRChat tracker numbers, `part=N,...` (parts: hip, chest, left_foot, right_foot,
+    /// left_knee, right_knee, left_elbow, right_elbow); default hip=1,chest=2,
+    /// left_foot=3,right_foot=4,left_knee=5,right_knee=6,left_elbow=7,right_elbow=8.
+    #[arg(long, value_name = "PART=N,...")]
+    pub vrchat_trackers: Option<String>,
+    /// VMC: height of the head frame's origin above the avatar's origin, metres.
+    #[arg(long, value_name = "M", default_value_t = 1.6)]
+    pub vmc_root_height_m: f32,
+}
+
+impl OscArgs {
+    /// Opens the link, when one was asked for.
+    pub fn open(&self) -> Result<Option<f2m_runtime::link::osc::OscLink>> {
+        use f2m_runtime::link::osc::{OscLink, OscOptions, OscProtocol};
+        let Some(spec) = &self.link else { return Ok(None) };
+        let (protocol, peer) = if let Some(p) = spec.strip_prefix("vmc:") {
+            (OscProtocol::Vmc, p)
+        } else if let Some(p) = spec.strip_prefix("vrchat:") {
+            (OscProtocol::VrChat, p)
+        } else {
+            anyhow::bail!("--link `{spec}`: expected `vmc:<host>:<port>` or `vrchat:<host>:<port>`");
+        };
+        let mut options = OscOptions { allow_remote: self.allow_remote_osc, root_height_m: self.vmc_root_height_m, ..Default::default() };
+        if let Some(t) = &self.vrchat_trackers {
+            options.trackers = f2m_runtime::link::avatar::TrackerMap::parse(t).with_context(|| format!("--vrchat-trackers `{t}`"))?;
+        }
+        if !options.root_height_m.is_finite() {
+            anyhow::bail!("--vmc-root-height-m: expected a finite number of metres");
+        }
+        Ok(Some(OscLink::connect(protocol, peer, options).with_context(|| format!("--link `{spec}`"))?))
+    }
+}

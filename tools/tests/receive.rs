@@ -40,6 +40,7 @@ fn pose(i: u32, ts_capture_ns: u64) -> Message {
         joints_in_head_m,
         rotations: (i % 3 == 0).then_some([[0.0, 0.0, 0.6, 0.8]; 24]),
         betas: (i % 4 == 0).then_some([0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7, -0.8, 0.9, -1.0]),
+        in_view_mask: (i % 2 == 0).then_some(0x00ff_00ff),
     })
 }
 

@@ -14,6 +14,10 @@
 //!   corrupt packets, latency) from sequence numbers and timestamps. `no_std`.
 //! - `udp` (`std`): one packet per datagram, [`UdpLink`] (never blocks) and
 //!   [`UdpReceiver`]; `clock` (`std`): the protocol's timestamp clock.
+//! - [`avatar`]: the pose in Unity's frame, Humanoid bones (local rotations and offsets)
+//!   and VRChat tracker parts. `no_std`.
+//! - `osc` (`std`): the VMC and VRChat OSC links over UDP (`rosc`), loopback only unless
+//!   allowed, encoding into reused buffers.
 //! - `fault` (`std`, for tests): a seeded [`fault::FaultInjector`] that drops, flips,
 //!   duplicates, reorders and truncates packets or frames.
 //!
@@ -21,9 +25,13 @@
 //! allocates per packet. Capacities are the consts [`MAX_PACKET_LEN`] and
 //! [`MAX_FRAME_LEN`].
 
+pub mod avatar;
 pub mod framing;
 pub mod stats;
 pub mod wire;
+
+#[cfg(feature = "std")]
+pub mod osc;
 
 #[cfg(feature = "std")]
 pub mod clock;
@@ -36,8 +44,8 @@ pub use framing::{FrameDecoder, FrameError, FrameStats, FramedWriter, LinkError,
 pub use stats::{Accepted, Arrival, LatencyStats, LinkStats};
 pub use wire::{
     DecodeError, Heartbeat, Kind, Message, Packet, Pose, Repr, SequenceCounter, Status,
-    TrackingState, BETA_COUNT, FLAG_BETAS, FLAG_ROTATIONS, JOINT_COUNT, MAGIC, MAX_PACKET_LEN,
-    VERSION,
+    TrackingState, BETA_COUNT, CONFIDENCE_UNKNOWN, FLAG_BETAS, FLAG_IN_VIEW, FLAG_ROTATIONS,
+    JOINT_COUNT, MAGIC, MAX_PACKET_LEN, VERSION,
 };
 
 #[cfg(feature = "std")]

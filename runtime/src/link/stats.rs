@@ -376,6 +376,7 @@ mod tests {
                 joints_in_head_m: [[0.25; 3]; JOINT_COUNT],
                 rotations: None,
                 betas: None,
+                in_view_mask: None,
             }),
         };
         repr.write_to(buf)

@@ -23,7 +23,7 @@ use core::fmt;
 /// The first two bytes of every packet.
 pub const MAGIC: [u8; 2] = *b"FM";
 /// The protocol version this code reads and writes (`PROTOCOL.md`, "Versioning").
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Joints per pose: the 24 SMPL joints.
 pub const JOINT_COUNT: usize = 24;
 /// Shape coefficients per pose when [`FLAG_BETAS`] is set.
@@ -32,6 +32,15 @@ pub const BETA_COUNT: usize = 10;
 pub const FLAG_ROTATIONS: u16 = 1 << 0;
 /// Pose flag: 10 betas follow the joints (and the rotations, when present).
 pub const FLAG_BETAS: u16 = 1 << 1;
+/// Pose flag: a `u32` mask of the joints whose projection falls inside the camera image
+/// (bit `j` for joint `j`, bits 24..31 zero) follows everything else. Bit 2 is another
+/// flag's (`PROTOCOL.md`).
+pub const FLAG_IN_VIEW: u16 = 1 << 3;
+/// The `confidence` a pose carries when the sender has no estimate (a graph without the
+/// `joints_aux` output): not a probability, and the only value outside `0..=1` allowed.
+pub const CONFIDENCE_UNKNOWN: f32 = -1.0;
+/// The bits of the in-view mask that may be set: one per joint.
+pub const IN_VIEW_MASK_BITS: u32 = (1 << JOINT_COUNT) - 1;
 
 /// Byte offsets. Ranges are `start..end`; single bytes are `usize`.
 mod field {
@@ -58,6 +67,7 @@ mod field {
     pub const ROTATION_LEN: usize = 16;
     pub const ROTATIONS_LEN: usize = super::JOINT_COUNT * ROTATION_LEN;
     pub const BETAS_LEN: usize = super::BETA_COUNT * 4;
+    pub const IN_VIEW_LEN: usize = 4;
 
     // Heartbeat and status share the capture counter.
     pub const FRAMES_CAPTURED: Field = 20..24;
@@ -78,9 +88,9 @@ mod field {
 /// The shortest packet any kind (known or future) may have: a header and a CRC.
 pub const MIN_PACKET_LEN: usize = field::HEADER_LEN + field::CRC_LEN;
 /// The longest packet: a pose with rotations and betas. Size receive buffers with it.
-pub const MAX_PACKET_LEN: usize = packet_len(Kind::Pose, FLAG_ROTATIONS | FLAG_BETAS);
+pub const MAX_PACKET_LEN: usize = packet_len(Kind::Pose, FLAG_ROTATIONS | FLAG_BETAS | FLAG_IN_VIEW);
 
-const _: () = assert!(MAX_PACKET_LEN == 748);
+const _: () = assert!(MAX_PACKET_LEN == 752);
 const _: () = assert!(MAX_PACKET_LEN <= u16::MAX as usize);
 const _: () = assert!(packet_len(Kind::Pose, 0) == 324);
 const _: () = assert!(packet_len(Kind::Heartbeat, 0) == 40);
@@ -88,6 +98,20 @@ const _: () = assert!(packet_len(Kind::Status, 0) == 44);
 // Each kind/flags combination has its own length, so a flipped kind or flag bit is
 // always a length error, never a silently different layout.
 const _: () = assert!(packet_len(Kind::Pose, FLAG_ROTATIONS) != packet_len(Kind::Pose, FLAG_BETAS));
+const _: () = {
+    // All eight combinations of the three length-changing pose flags differ.
+    let mut a = 0u16;
+    while a < 8 {
+        let mut b = a + 1;
+        while b < 8 {
+            let fa = (a & 3) | ((a & 4) << 1);
+            let fb = (b & 3) | ((b & 4) << 1);
+            assert!(packet_len(Kind::Pose, fa) != packet_len(Kind::Pose, fb));
+            b += 1;
+        }
+        a += 1;
+    }
+};
 
 use crate::CRC32;
 
@@ -117,7 +141,7 @@ impl Kind {
     /// The flag bits this kind may set; every other bit must be zero.
     pub const fn allowed_flags(self) -> u16 {
         match self {
-            Kind::Pose => FLAG_ROTATIONS | FLAG_BETAS,
+            Kind::Pose => FLAG_ROTATIONS | FLAG_BETAS | FLAG_IN_VIEW,
             Kind::Heartbeat | Kind::Status => 0,
         }
     }
@@ -144,6 +168,9 @@ pub const fn packet_len(kind: Kind, flags: u16) -> usize {
             }
             if flags & FLAG_BETAS != 0 {
                 end += field::BETAS_LEN;
+            }
+            if flags & FLAG_IN_VIEW != 0 {
+                end += field::IN_VIEW_LEN;
             }
             end
         }
@@ -361,7 +388,7 @@ impl<T: AsRef<[u8]>> Packet<T> {
     pub fn ts_capture_ns(&self) -> u64 {
         read_u64(self.buf(), field::TS_CAPTURE_NS.start)
     }
-    /// Pose: the model's confidence in `0..=1`.
+    /// Pose: the confidence estimate in `0..=1`, or [`CONFIDENCE_UNKNOWN`].
     pub fn confidence(&self) -> f32 {
         read_f32(self.buf(), field::CONFIDENCE.start)
     }
@@ -398,6 +425,18 @@ impl<T: AsRef<[u8]>> Packet<T> {
             return None;
         }
         Some(read_f32(self.buf(), self.betas_offset() + index * 4))
+    }
+    /// Pose: the in-view mask (bit `j`: joint `j` projects inside the image), when
+    /// [`FLAG_IN_VIEW`] is set.
+    pub fn in_view_mask(&self) -> Option<u32> {
+        if self.flags() & FLAG_IN_VIEW == 0 {
+            return None;
+        }
+        Some(read_u32(self.buf(), self.in_view_offset()))
+    }
+    fn in_view_offset(&self) -> usize {
+        let betas = if self.flags() & FLAG_BETAS != 0 { field::BETAS_LEN } else { 0 };
+        self.betas_offset() + betas
     }
     fn betas_offset(&self) -> usize {
         let rotations = if self.flags() & FLAG_ROTATIONS != 0 {
@@ -542,6 +581,11 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
             write_bytes(self.buf_mut(), at, &beta.to_le_bytes());
         }
     }
+    /// Writes where the in-view mask lives given the current flags; set the flags first.
+    pub fn set_in_view_mask(&mut self, mask: u32) {
+        let at = self.in_view_offset();
+        write_bytes(self.buf_mut(), at, &mask.to_le_bytes());
+    }
     pub fn set_frames_captured(&mut self, n: u32) {
         write_bytes(
             self.buf_mut(),
@@ -625,7 +669,8 @@ impl TrackingState {
 pub struct Pose {
     /// The frame's capture time: the V4L2 buffer timestamp, sender's `CLOCK_MONOTONIC`.
     pub ts_capture_ns: u64,
-    /// The model's confidence, `0..=1`.
+    /// An estimate in `0..=1` that falls as the pose's error grows (`PROTOCOL.md`,
+    /// "Confidence"), or [`CONFIDENCE_UNKNOWN`] when the sender has none.
     pub confidence: f32,
     /// The 24 SMPL joints (SMPL order) in the head frame, metres.
     pub joints_in_head_m: [[f32; 3]; JOINT_COUNT],
@@ -634,6 +679,8 @@ pub struct Pose {
     pub rotations: Option<[[f32; 4]; JOINT_COUNT]>,
     /// SMPL shape coefficients.
     pub betas: Option<[f32; BETA_COUNT]>,
+    /// Bit `j` set: joint `j` projects inside the camera image (bits 24..31 zero).
+    pub in_view_mask: Option<u32>,
 }
 
 /// Liveness and counters, sent periodically.
@@ -684,6 +731,7 @@ impl Message {
                 } else {
                     0
                 }) | (if p.betas.is_some() { FLAG_BETAS } else { 0 })
+                    | (if p.in_view_mask.is_some() { FLAG_IN_VIEW } else { 0 })
             }
             Message::Heartbeat(_) | Message::Status(_) => 0,
         }
@@ -733,6 +781,7 @@ impl Repr {
                     joints_in_head_m,
                     rotations,
                     betas,
+                    in_view_mask: packet.in_view_mask(),
                 })
             }
             Kind::Heartbeat => Message::Heartbeat(Heartbeat {
@@ -790,10 +839,16 @@ impl Repr {
                 index: 0,
             });
         }
-        if !(0.0..=1.0).contains(&pose.confidence) {
+        if !(0.0..=1.0).contains(&pose.confidence) && pose.confidence != CONFIDENCE_UNKNOWN {
             return Err(DecodeError::OutOfRange {
                 field: "confidence",
-                expected: "0..=1",
+                expected: "0..=1, or -1 (unknown)",
+            });
+        }
+        if pose.in_view_mask.is_some_and(|m| m & !IN_VIEW_MASK_BITS != 0) {
+            return Err(DecodeError::OutOfRange {
+                field: "in_view_mask",
+                expected: "bits 0..=23 only",
             });
         }
         if let Some(rotations) = &pose.rotations {
@@ -841,6 +896,9 @@ impl Repr {
                     for (i, b) in betas.iter().enumerate() {
                         packet.set_beta(i, *b);
                     }
+                }
+                if let Some(mask) = pose.in_view_mask {
+                    packet.set_in_view_mask(mask);
                 }
             }
             Message::Heartbeat(hb) => {
@@ -944,6 +1002,7 @@ mod tests {
                 joints_in_head_m: golden_joints(),
                 rotations: rotations.then(golden_rotations),
                 betas: betas.then_some(b),
+                in_view_mask: None,
             }),
         }
     }
@@ -994,7 +1053,7 @@ mod tests {
         assert_eq!(packet.kind(), Some(Kind::Heartbeat));
         assert_eq!(packet.sequence(), 9);
         assert_eq!(packet.length(), 40);
-        assert_eq!(packet.stored_crc(), 0x9bbf_80c2);
+        assert_eq!(packet.stored_crc(), 0xf639_7398);
         let packet = Packet::new_checked(&POSE_BYTES[..])?;
         assert_eq!(
             packet.joint_in_head_m(23),
@@ -1104,12 +1163,12 @@ mod tests {
             })
         );
         let mut bytes = STATUS_BYTES;
-        bytes[2] = 2;
+        bytes[2] = 1;
         assert_eq!(
             Repr::from_bytes(&bytes),
             Err(DecodeError::BadVersion {
-                found: 2,
-                expected: 1
+                found: 1,
+                expected: 2
             })
         );
         let mut bytes = STATUS_BYTES;
@@ -1129,7 +1188,7 @@ mod tests {
             Err(DecodeError::BadFlags {
                 kind: Kind::Pose,
                 found: 0x8000,
-                allowed: 3
+                allowed: 0x000b
             })
         );
         let mut bytes = STATUS_BYTES;
@@ -1137,7 +1196,7 @@ mod tests {
         assert_eq!(
             Repr::from_bytes(&bytes),
             Err(DecodeError::Checksum {
-                stored: 0xeb16_88c9,
+                stored: 0xa6fe_88ae,
                 computed: Packet::new_unchecked(&bytes[..]).computed_crc()
             })
         );
@@ -1167,9 +1226,13 @@ mod tests {
             reseal(&mut bytes),
             Err(DecodeError::OutOfRange {
                 field: "confidence",
-                expected: "0..=1"
+                expected: "0..=1, or -1 (unknown)"
             })
         );
+        // -1 is the one value outside 0..=1 that is allowed: "unknown".
+        let mut bytes = POSE_BYTES;
+        bytes[28..32].copy_from_slice(&CONFIDENCE_UNKNOWN.to_le_bytes());
+        assert!(matches!(reseal(&mut bytes), Ok(Repr { message: Message::Pose(Pose { confidence, .. }), .. }) if confidence == -1.0));
         let mut bytes = POSE_BYTES;
         bytes[28..32].copy_from_slice(&f32::INFINITY.to_le_bytes());
         assert_eq!(
@@ -1232,23 +1295,23 @@ mod tests {
     /// From `tests/peers/link/golden_packets.py` (Python struct + zlib.crc32).
     #[rustfmt::skip]
     const HEARTBEAT_BYTES: [u8; 40] = [
-        0x46, 0x4d, 0x01, 0x02, 0x00, 0x00, 0x28, 0x00, 0x09, 0x00, 0x00, 0x00, 0x00, 0x94, 0x35, 0x77,
+        0x46, 0x4d, 0x02, 0x02, 0x00, 0x00, 0x28, 0x00, 0x09, 0x00, 0x00, 0x00, 0x00, 0x94, 0x35, 0x77,
         0x00, 0x00, 0x00, 0x00, 0x26, 0x07, 0x00, 0x00, 0x0c, 0x00, 0x00, 0x00, 0x00, 0x22, 0xe2, 0x33,
-        0x0e, 0x00, 0x00, 0x00, 0xc2, 0x80, 0xbf, 0x9b,
+        0x0e, 0x00, 0x00, 0x00, 0x98, 0x73, 0x39, 0xf6,
     ];
 
     /// From `tests/peers/link/golden_packets.py` (Python struct + zlib.crc32).
     #[rustfmt::skip]
     const STATUS_BYTES: [u8; 44] = [
-        0x46, 0x4d, 0x01, 0x03, 0x00, 0x00, 0x2c, 0x00, 0x0a, 0x00, 0x00, 0x00, 0x00, 0x5e, 0xd0, 0xb2,
+        0x46, 0x4d, 0x02, 0x03, 0x00, 0x00, 0x2c, 0x00, 0x0a, 0x00, 0x00, 0x00, 0x00, 0x5e, 0xd0, 0xb2,
         0x00, 0x00, 0x00, 0x00, 0x26, 0x07, 0x00, 0x00, 0x28, 0x00, 0x00, 0x00, 0x02, 0x00, 0x00, 0x00,
-        0x03, 0x00, 0x00, 0x00, 0x01, 0x00, 0x13, 0x00, 0xc9, 0x88, 0x16, 0xeb,
+        0x03, 0x00, 0x00, 0x00, 0x01, 0x00, 0x13, 0x00, 0xae, 0x88, 0xfe, 0xa6,
     ];
 
     /// From `tests/peers/link/golden_packets.py` (Python struct + zlib.crc32).
     #[rustfmt::skip]
     const POSE_BYTES: [u8; 324] = [
-        0x46, 0x4d, 0x01, 0x01, 0x00, 0x00, 0x44, 0x01, 0x08, 0x00, 0x00, 0x00, 0x20, 0x86, 0x59, 0x3c,
+        0x46, 0x4d, 0x02, 0x01, 0x00, 0x00, 0x44, 0x01, 0x08, 0x00, 0x00, 0x00, 0x20, 0x86, 0x59, 0x3c,
         0x00, 0x00, 0x00, 0x00, 0x00, 0xca, 0x9a, 0x3b, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x40, 0x3f,
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0xbe, 0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x80, 0x3d,
         0x00, 0x00, 0xc0, 0xbe, 0x00, 0x00, 0x08, 0x3f, 0x00, 0x00, 0x00, 0x3e, 0x00, 0x00, 0x00, 0xbf,
@@ -1268,6 +1331,6 @@ mod tests {
         0x00, 0x00, 0xa0, 0x3f, 0x00, 0x00, 0x30, 0xc0, 0x00, 0x00, 0x90, 0x3f, 0x00, 0x00, 0xa8, 0x3f,
         0x00, 0x00, 0x38, 0xc0, 0x00, 0x00, 0x94, 0x3f, 0x00, 0x00, 0xb0, 0x3f, 0x00, 0x00, 0x40, 0xc0,
         0x00, 0x00, 0x98, 0x3f, 0x00, 0x00, 0xb8, 0x3f, 0x00, 0x00, 0x48, 0xc0, 0x00, 0x00, 0x9c, 0x3f,
-        0x01, 0xa9, 0x0d, 0x3c,
+        0x7e, 0x1c, 0x63, 0x60,
     ];
 }

@@ -4,7 +4,7 @@ Packets are built with Python's `struct` (little-endian layout as PROTOCOL.md gi
 and `zlib.crc32` (CRC-32/ISO-HDLC); frames with the `cobs` package (PyPI) plus the 0x00
 delimiter. Nothing here imports the Rust code: the Rust side must produce the same bytes.
 
-Rerun: /work/venv/bin/python tests/peers/link/golden_packets.py
+Rerun: python tests/peers/link/golden_packets.py --rust (with requirements.txt installed)
 Writes tests/golden/link_packets.json and the fuzz seed corpus
 fuzz/corpus/link_decode/seed-* (each packet alone, and one byte stream of frames with
 garbage, a cut frame and an empty frame). Deterministic: same bytes every run.
@@ -19,9 +19,9 @@ from pathlib import Path
 from cobs import cobs
 
 MAGIC = b"FM"
-VERSION = 1
+VERSION = 2
 KIND_POSE, KIND_HEARTBEAT, KIND_STATUS = 1, 2, 3
-FLAG_ROTATIONS, FLAG_BETAS = 0x0001, 0x0002
+FLAG_ROTATIONS, FLAG_BETAS, FLAG_IN_VIEW = 0x0001, 0x0002, 0x0008
 JOINTS = 24
 BETAS = 10
 
@@ -54,10 +54,11 @@ def betas():
     return [-1.0 + 0.25 * i for i in range(BETAS)]
 
 
-def pose(sequence, ts_capture_ns, ts_emit_ns, confidence, rot, bet):
-    flags = (FLAG_ROTATIONS if rot is not None else 0) | (FLAG_BETAS if bet is not None else 0)
+def pose(sequence, ts_capture_ns, ts_emit_ns, confidence, rot, bet, in_view=None):
+    flags = (FLAG_ROTATIONS if rot is not None else 0) | (FLAG_BETAS if bet is not None else 0) \
+        | (FLAG_IN_VIEW if in_view is not None else 0)
     length = 20 + 8 + 4 + JOINTS * 12 + (JOINTS * 16 if rot is not None else 0) \
-        + (BETAS * 4 if bet is not None else 0) + 4
+        + (BETAS * 4 if bet is not None else 0) + (4 if in_view is not None else 0) + 4
     out = header(KIND_POSE, flags, length, sequence, ts_emit_ns)
     out += struct.pack("<Q", ts_capture_ns) + f32(confidence)
     for xyz in joints():
@@ -67,6 +68,8 @@ def pose(sequence, ts_capture_ns, ts_emit_ns, confidence, rot, bet):
             out += b"".join(f32(c) for c in q)
     if bet is not None:
         out += b"".join(f32(b) for b in bet)
+    if in_view is not None:
+        out += struct.pack("<I", in_view)
     out = seal(out)
     assert len(out) == length
     return out
@@ -106,6 +109,14 @@ def main():
                       pose(0xFFFFFFFF, 1_000_000_000, 1_012_500_000, 0.75, rotations(), None)))
     cases.append(case("pose_betas", {"kind": "pose", "sequence": 0, **base, "betas": betas()},
                       pose(0, 1_000_000_000, 1_012_500_000, 0.75, None, betas())))
+    cases.append(case("pose_in_view", {"kind": "pose", "sequence": 11, **base,
+                                       "rotations": rotations(), "betas": betas(),
+                                       "in_view_mask": 0x00F0F0F5},
+                      pose(11, 1_000_000_000, 1_012_500_000, 0.75, rotations(), betas(), 0x00F0F0F5)))
+    cases.append(case("pose_confidence_unknown",
+                      {"kind": "pose", "sequence": 12, **base, "confidence": -1.0,
+                       "in_view_mask": 0x00FFFFFF},
+                      pose(12, 1_000_000_000, 1_012_500_000, -1.0, None, None, 0x00FFFFFF)))
     cases.append(case("heartbeat", {"kind": "heartbeat", "sequence": 9, "ts_emit_ns": 2_000_000_000,
                                     "uptime_ns": 61_000_000_000, "frames_captured": 1830,
                                     "frames_dropped": 12},
@@ -122,7 +133,7 @@ def main():
     frames = b"".join(bytes.fromhex(c["frame_hex"]) for c in cases)
     for c in cases:
         (corpus / f"seed-{c['name']}").write_bytes(bytes.fromhex(c["packet_hex"]))
-    cut = bytes.fromhex(cases[4]["frame_hex"])[:-5]
+    cut = bytes.fromhex(cases[6]["frame_hex"])[:-5]
     (corpus / "seed-stream").write_bytes(b"\x00" + frames + b"\x41" * 9 + b"\x00\x00" + cut + b"\x00" + frames)
     out = root / "tests" / "golden" / "link_packets.json"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -61,6 +61,7 @@ pub fn packets(seed: u64, first_sequence: u32, n: usize, t0_ns: u64) -> Vec<Repr
                     joints_in_head_m,
                     rotations,
                     betas,
+                    in_view_mask: (rng.below(2) == 0).then(|| rng.below(1 << 24) as u32),
                 })
             };
             Repr {

@@ -19,6 +19,15 @@
 //!   outside the lens field of view. The mask is the ground truth's `in_image` (from the
 //!   recording; for `gt.jsonl` recomputed by projecting `joints_in_cam_m` through
 //!   `--calib` when given, else the line's `in_image`; without either there is no split).
+//! - Jitter: the mean joint acceleration magnitude `|x[t+1] - 2 x[t] + x[t-1]|` in
+//!   mm/frame^2 over the 24 joints and every three consecutive frames (by `seq`), of the
+//!   prediction and, for reference, of the ground truth. With `--filter on` the same
+//!   MPJPE, PA-MPJPE and jitter again for the prediction smoothed by the One Euro filter
+//!   (`f2m_runtime::filter`; time from `ts_capture_ns`, else `seq / --fps`). The filter
+//!   is off unless asked.
+//! - Confidence: when the poses carry one (a graph with `joints_aux`), the Spearman rank
+//!   correlation between the per-frame confidence and the per-frame MPJPE (negative:
+//!   higher confidence, lower error).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -61,6 +70,77 @@ pub struct Args {
     /// Write the metrics as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub filter: session::FilterArgs,
+    /// Frame rate for the filter's time step when prediction lines have no
+    /// `ts_capture_ns`.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+}
+
+/// One evaluated frame, in order, for jitter, filtering and confidence.
+#[derive(Clone, Debug)]
+struct TrackFrame {
+    seq: u64,
+    ts_ns: u64,
+    pred: [Vec3; NUM_JOINTS],
+    gt: [Vec3; NUM_JOINTS],
+    confidence: Option<f32>,
+}
+
+/// Mean joint acceleration, mm/frame^2, over triples of consecutive `seq`s; `None`
+/// without any.
+fn jitter_mm(track: &[TrackFrame], pick: impl Fn(&TrackFrame) -> &[Vec3; NUM_JOINTS]) -> Option<f64> {
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for w in track.windows(3) {
+        if w[1].seq != w[0].seq + 1 || w[2].seq != w[1].seq + 1 {
+            continue;
+        }
+        let (a, b, c) = (pick(&w[0]), pick(&w[1]), pick(&w[2]));
+        for j in 0..NUM_JOINTS {
+            sum += (c[j].as_dvec3() - 2.0 * b[j].as_dvec3() + a[j].as_dvec3()).length();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64 * 1e3)
+}
+
+/// Ranks with ties averaged (1-based).
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut out = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < idx.len() {
+        let mut k = i;
+        while k + 1 < idx.len() && v[idx[k + 1]] == v[idx[i]] {
+            k += 1;
+        }
+        let r = (i + k) as f64 / 2.0 + 1.0;
+        for &ix in &idx[i..=k] {
+            out[ix] = r;
+        }
+        i = k + 1;
+    }
+    out
+}
+
+/// Spearman's rank correlation (Pearson on the ranks); `None` for fewer than 3 pairs or
+/// a constant side.
+fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
+    if x.len() < 3 || x.len() != y.len() {
+        return None;
+    }
+    let (rx, ry) = (ranks(x), ranks(y));
+    let n = rx.len() as f64;
+    let (mx, my) = (rx.iter().sum::<f64>() / n, ry.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in rx.iter().zip(&ry) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx) * (a - mx);
+        syy += (b - my) * (b - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
 }
 
 /// One body: joints as given, and the parameters to skin it.
@@ -87,6 +167,7 @@ struct Acc {
     body: BodyModel,
     verts_pred: Vec<Vec3>,
     verts_gt: Vec<Vec3>,
+    track: Vec<TrackFrame>,
 }
 
 impl Acc {
@@ -105,6 +186,7 @@ impl Acc {
             body,
             verts_pred: vec![Vec3::ZERO; v],
             verts_gt: vec![Vec3::ZERO; v],
+            track: Vec::new(),
         }
     }
 
@@ -176,7 +258,7 @@ pub fn run(a: Args) -> Result<()> {
                 Some(c) => format!("projected through {}", c.display()),
                 None => "gt.jsonl in_image".to_string(),
             };
-            eval_jsonl(pred, gt, calib.as_ref(), &mut acc, &mut notes)?;
+            eval_jsonl(pred, gt, calib.as_ref(), a.fps, &mut acc, &mut notes)?;
         }
         _ => bail!("give a recording, or --pred <pred.jsonl> and --gt <gt.jsonl>"),
     }
@@ -212,8 +294,58 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         println!("  no visibility mask (give --calib, or a gt.jsonl with in_image)");
     }
+    acc.track.sort_by_key(|f| f.seq);
+    let jitter_pred = jitter_mm(&acc.track, |f| &f.pred);
+    let jitter_gt = jitter_mm(&acc.track, |f| &f.gt);
+    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    println!("  jitter (mean joint acceleration, mm/frame^2): prediction {}, ground truth {}", fmt(jitter_pred), fmt(jitter_gt));
+    let mut filtered = Value::Null;
+    if let Some(params) = a.filter.params(false)? {
+        let mut f = f2m_runtime::filter::PoseFilter::new(params)?;
+        let mut smooth = acc.track.clone();
+        let (mut sum, mut sum_pa) = (0.0f64, 0.0f64);
+        for fr in smooth.iter_mut() {
+            let mut j = fr.pred.map(|v| v.to_array());
+            f.apply(fr.ts_ns, &mut j, None);
+            fr.pred = j.map(Vec3::from_array);
+            sum += mpjpe(&fr.pred, &fr.gt);
+            sum_pa += pa_mpjpe(&fr.pred, &fr.gt);
+        }
+        let ns = smooth.len().max(1) as f64;
+        let jf = jitter_mm(&smooth, |f| &f.pred);
+        println!(
+            "  filtered (One Euro: joints min_cutoff {} Hz beta {}, d_cutoff {} Hz): MPJPE {:8.2} mm   PA-MPJPE {:8.2} mm   jitter {} mm/frame^2",
+            params.joints.min_cutoff_hz, params.joints.beta, params.joints.d_cutoff_hz,
+            sum / ns * 1e3, sum_pa / ns * 1e3, fmt(jf)
+        );
+        filtered = json!({
+            "mpjpe_mm": mm(sum, ns), "pa_mpjpe_mm": mm(sum_pa, ns), "jitter_mm_per_frame2": jf,
+            "params": {"joints_min_cutoff_hz": params.joints.min_cutoff_hz, "joints_beta": params.joints.beta,
+                       "rotations_min_cutoff_hz": params.rotations.min_cutoff_hz, "rotations_beta": params.rotations.beta,
+                       "d_cutoff_hz": params.joints.d_cutoff_hz},
+        });
+    }
+    let conf: Vec<(f64, f64)> = acc
+        .track
+        .iter()
+        .filter_map(|f| f.confidence.map(|c| (f64::from(c), mpjpe(&f.pred, &f.gt))))
+        .collect();
+    let rho = if conf.len() == acc.track.len() {
+        let (c, e): (Vec<f64>, Vec<f64>) = conf.into_iter().unzip();
+        spearman(&c, &e)
+    } else {
+        None
+    };
+    match rho {
+        Some(r) => println!("  confidence vs MPJPE: Spearman {r:+.3} over {} frames", acc.track.len()),
+        None => println!("  confidence: unknown (the graph has no `joints_aux` output), no correlation"),
+    }
     if let Some(p) = &a.json {
         let root = json!({
+            "jitter_mm_per_frame2": jitter_pred,
+            "gt_jitter_mm_per_frame2": jitter_gt,
+            "filtered": filtered,
+            "confidence_spearman_vs_mpjpe": rho,
             "source": source,
             "frames": acc.frames,
             "mpjpe_mm": mm(acc.sum_mpjpe, nf),
@@ -274,6 +406,13 @@ fn eval_recording(a: &Args, rec: &Path, body_path: &Path, acc: &mut Acc, notes: 
         };
         let pred = Body { joints_in_cam_m: pose.joints_in_cam_m, betas: pose.betas, rotations: pose.rotations, transl_m: pose.cam_t_m };
         acc.add(&pred, &gt, Some(g.in_image), &at)?;
+        acc.track.push(TrackFrame {
+            seq: u64::from(meta.v4l2_sequence),
+            ts_ns: meta.ts_capture_ns,
+            pred: pose.joints_in_cam_m,
+            gt: gt.joints_in_cam_m,
+            confidence: pose.confidence,
+        });
     }
     for (count, what) in [(corrupt, "corrupt frames skipped"), (failed, "frames the pipeline failed on"), (no_gt, "frames without ground truth")] {
         if count > 0 {
@@ -295,6 +434,8 @@ fn rotations_of(aa: &[[f32; 3]; NUM_JOINTS], at: &str, field: &str) -> Result<[M
 struct Line {
     body: Body,
     in_image: Option<u32>,
+    ts_capture_ns: Option<u64>,
+    confidence: Option<f32>,
 }
 
 fn floats<const N: usize>(v: &Value, at: &str, key: &str) -> Result<[f32; N]> {
@@ -358,7 +499,9 @@ fn read_jsonl(path: &Path, transl_keys: &[&str]) -> Result<(HashMap<u64, Line>, 
             rotations: rotations_of(&aa, &at, "pose_axis_angle")?,
             transl_m: Vec3::from_array(transl),
         };
-        if out.insert(seq, Line { body, in_image }).is_some() {
+        let ts_capture_ns = m.get("ts_capture_ns").and_then(Value::as_u64);
+        let confidence = m.get("confidence").and_then(Value::as_f64).map(|c| c as f32);
+        if out.insert(seq, Line { body, in_image, ts_capture_ns, confidence }).is_some() {
             bail!("{at}: `seq` {seq} appears twice; lines are matched by seq");
         }
     }
@@ -379,7 +522,10 @@ fn in_image_mask(calib: &Calibration, joints_in_cam_m: &[Vec3; NUM_JOINTS]) -> u
     mask
 }
 
-fn eval_jsonl(pred: &Path, gt: &Path, calib: Option<&Calibration>, acc: &mut Acc, notes: &mut Vec<String>) -> Result<()> {
+fn eval_jsonl(pred: &Path, gt: &Path, calib: Option<&Calibration>, fps: f64, acc: &mut Acc, notes: &mut Vec<String>) -> Result<()> {
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("--fps {fps}: expected a positive frame rate");
+    }
     let (preds, pred_without) = read_jsonl(pred, &["cam_t_m", "transl_m"])?;
     let (gts, gt_without) = read_jsonl(gt, &["transl_m"])?;
     let mut seqs: Vec<u64> = gts.keys().copied().collect();
@@ -395,6 +541,13 @@ fn eval_jsonl(pred: &Path, gt: &Path, calib: Option<&Calibration>, acc: &mut Acc
             None => g.in_image,
         };
         acc.add(&p.body, &g.body, mask, &format!("seq {seq}"))?;
+        acc.track.push(TrackFrame {
+            seq: *seq,
+            ts_ns: p.ts_capture_ns.unwrap_or((*seq as f64 * 1e9 / fps) as u64),
+            pred: p.body.joints_in_cam_m,
+            gt: g.body.joints_in_cam_m,
+            confidence: p.confidence,
+        });
     }
     let unmatched_pred = preds.keys().filter(|s| !gts.contains_key(s)).count();
     for (count, what) in [

@@ -11,3 +11,4 @@ pub mod replay;
 pub mod profile;
 pub mod eval;
 pub mod compare;
+pub mod export;

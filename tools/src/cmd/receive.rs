@@ -58,7 +58,10 @@ struct PoseLine<'a> {
     seq: u32,
     ts_capture_ns: u64,
     ts_emit_ns: u64,
-    confidence: f32,
+    /// `null` when the sender has no estimate (`CONFIDENCE_UNKNOWN` on the wire).
+    confidence: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    in_view_mask: Option<u32>,
     joints_in_head_m: &'a [[f32; 3]; 24],
     #[serde(skip_serializing_if = "Option::is_none")]
     rotations: Option<&'a [[f32; 4]; 24]>,
@@ -182,7 +185,8 @@ impl Report {
             seq,
             ts_capture_ns: pose.ts_capture_ns,
             ts_emit_ns,
-            confidence: pose.confidence,
+            confidence: (pose.confidence != f2m_runtime::link::CONFIDENCE_UNKNOWN).then_some(pose.confidence),
+            in_view_mask: pose.in_view_mask,
             joints_in_head_m: &pose.joints_in_head_m,
             rotations: pose.rotations.as_ref(),
             betas: pose.betas.as_ref(),

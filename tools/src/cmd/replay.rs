@@ -3,7 +3,10 @@
 //! One JSON line per frame (`--out`), skeleton overlays (`--overlay`: prediction in
 //! green, ground truth in red when the recording has it), a per-frame summary and the
 //! latency on stdout, MPJPE / PA-MPJPE at the end when there is ground truth. Corrupt
-//! frames are skipped, counted and reported; the run goes on.
+//! frames are skipped, counted and reported; the run goes on. `--link vmc:HOST:PORT` /
+//! `vrchat:HOST:PORT` also drives an avatar app with the poses (`docs/interop.md`),
+//! smoothed by the One Euro filter unless `--filter off`; the JSON lines then also carry
+//! `link_joints_in_head_m`, the joints as sent (after the filter).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -38,6 +41,10 @@ pub struct Args {
     /// No per-frame lines on stdout (the summary is still printed).
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub osc: session::OscArgs,
+    #[command(flatten)]
+    pub filter: session::FilterArgs,
 }
 
 /// A per-frame line on stdout, above the progress bar when there is one (indicatif drops
@@ -114,6 +121,21 @@ pub fn run(a: Args) -> Result<()> {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
 
+    let mut osc = a.osc.open()?;
+    let mut filter = match a.filter.params(osc.is_some())? {
+        Some(p) => Some(f2m_runtime::filter::PoseFilter::new(p)?),
+        None => None,
+    };
+    if let Some(l) = &osc {
+        println!(
+            "{} link to {}, filter {}",
+            l.protocol().name(),
+            l.peer(),
+            if filter.is_some() { "on" } else { "off" }
+        );
+    }
+    let mut osc_errors = 0u64;
+    let mut first_ts_ns = None;
     let n = a.frames.map_or(n_total, |f| f.min(n_total));
     let bar = indicatif::ProgressBar::new(n as u64);
     bar.set_style(
@@ -156,6 +178,20 @@ pub fn run(a: Args) -> Result<()> {
         for (h, v) in hist.iter_mut().zip([t.remap_us, t.infer_us, t.decode_us, t.total_us()]) {
             h.saturating_record(v.max(1.0) as u64);
         }
+        let mut link_pose = pipeline.link_packet(&pose);
+        if let Some(f) = filter.as_mut() {
+            f.apply_link_pose(&mut link_pose);
+        }
+        if let Some(l) = osc.as_mut() {
+            let t0 = *first_ts_ns.get_or_insert(pose.ts_capture_ns);
+            let time_s = pose.ts_capture_ns.saturating_sub(t0) as f32 * 1e-9;
+            if let Err(e) = l.send_pose(&link_pose, time_s) {
+                osc_errors += 1;
+                if osc_errors <= 5 {
+                    warn_line(&bar, format!("frame {i}: {e}"));
+                }
+            }
+        }
         let gt_joints: Option<Vec<Vec3>> = frame
             .ground_truth
             .map(|g| g.joints_in_cam_m.iter().map(|j| Vec3::from_array(*j)).collect());
@@ -183,7 +219,7 @@ pub fn run(a: Args) -> Result<()> {
         if let Some(w) = out.as_mut() {
             let aa = pose.pose_axis_angle();
             let j2d: Vec<[f32; 2]> = pose.joints_2d_px.iter().map(|p| p.to_array()).collect();
-            let line = json!({
+            let mut line = json!({
                 "seq": pose.seq,
                 "ts_capture_ns": pose.ts_capture_ns,
                 "joints_in_cam_m": v3(&pose.joints_in_cam_m),
@@ -193,8 +229,14 @@ pub fn run(a: Args) -> Result<()> {
                 "pose_axis_angle": v3(&aa),
                 "cam_t_m": pose.cam_t_m.to_array(),
                 "in_view_fraction": pose.in_view_fraction,
+                "in_view_mask": pose.in_view_mask,
+                "confidence": pose.confidence,
                 "latency_us": {"remap": t.remap_us, "infer": t.infer_us, "decode": t.decode_us, "total": t.total_us()},
             });
+            if osc.is_some() || filter.is_some() {
+                line["link_joints_in_head_m"] = json!(link_pose.joints_in_head_m);
+                line["link_rotations_xyzw"] = json!(link_pose.rotations);
+            }
             writeln!(w, "{line}")?;
         }
         if let Some(dir) = &a.overlay {
@@ -254,6 +296,15 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(d) = &a.overlay {
         println!("overlays: {}", d.display());
+    }
+    if let Some(l) = &osc {
+        let s = l.stats();
+        println!(
+            "{} link: {} datagrams sent, {} dropped",
+            l.protocol().name(),
+            s.datagrams_sent,
+            s.datagrams_dropped
+        );
     }
     if done == 0 {
         bail!("no frame of {} could be processed", a.recording.display());
