@@ -1088,7 +1088,24 @@ mod tests {
             assert_eq!(packet.rotation(1), rotations.then_some([0.5; 4]));
             assert_eq!(packet.beta(9), betas.then_some(1.25));
         }
-        assert_eq!(pose_repr(0, true, true).buffer_len(), MAX_PACKET_LEN);
+        assert_eq!(pose_repr(0, true, true).buffer_len(), MAX_PACKET_LEN - 4);
+        // The in-view mask goes last, after rotations and betas.
+        let mut repr = pose_repr(3, true, true);
+        if let Message::Pose(p) = &mut repr.message {
+            p.in_view_mask = Some(0x00a5_5a5a);
+        }
+        assert_eq!(repr.buffer_len(), MAX_PACKET_LEN);
+        let bytes = repr.write_to(&mut buf);
+        assert_eq!(&bytes[744..748], &0x00a5_5a5au32.to_le_bytes());
+        assert_eq!(Repr::from_bytes(bytes)?, repr);
+        assert_eq!(Packet::new_checked(bytes)?.in_view_mask(), Some(0x00a5_5a5a));
+        // Bits past the 24 joints are refused, by senders and receivers.
+        if let Message::Pose(p) = &mut repr.message {
+            p.in_view_mask = Some(1 << 24);
+        }
+        assert!(matches!(repr.check_values(), Err(DecodeError::OutOfRange { field: "in_view_mask", .. })));
+        let bytes = repr.write_to(&mut buf);
+        assert!(matches!(Repr::from_bytes(bytes), Err(DecodeError::OutOfRange { field: "in_view_mask", .. })));
         Ok(())
     }
 
