@@ -9,6 +9,9 @@
 //! - Independent reader: `tests/peers/bvh/check_bvh.py` (`bvhio` from PyPI, pinned),
 //!   skipped with a loud message when it is not installed (`F2M_PYTHON` picks the
 //!   interpreter).
+//! - Blender's own BVH importer, headless (`blender --background`, the Debian package;
+//!   `tests/peers/bvh/blender_import.py`), when `blender` is on the PATH; skipped loudly
+//!   otherwise.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -209,6 +212,25 @@ fn bvh_of_the_demo_rebuilds_the_replayed_joints() {
             println!("{s}");
             assert!(out.status.success() && s.contains("bvh: OK"), "{s}\n{}", String::from_utf8_lossy(&out.stderr));
         }
+    }
+    // Blender's importer, when Blender is installed.
+    let blender = Command::new("blender").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !blender {
+        eprintln!(
+            "\n*** SKIPPED the Blender import of bvh_of_the_demo_rebuilds_the_replayed_joints: no `blender` \
+             on the PATH (apt-get install blender). The readers above checked the same joints. ***\n"
+        );
+    } else {
+        let out = Command::new("blender")
+            .current_dir(root())
+            .args(["--background", "--factory-startup", "--python", "tests/peers/bvh/blender_import.py", "--"])
+            .args(["--bvh", exact.to_str().unwrap(), "--jsonl", jsonl.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let s = String::from_utf8_lossy(&out.stdout);
+        let line = s.lines().find(|l| l.starts_with("blender:")).unwrap_or("").to_string();
+        println!("{line}");
+        assert!(out.status.success() && line.contains("blender: OK"), "{s}\n{}", String::from_utf8_lossy(&out.stderr));
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -387,6 +387,81 @@ impl OscLink {
 mod tests {
     use super::*;
 
+    fn decoded(enc: &OscEncoder) -> Vec<OscPacket> {
+        enc.datagrams()
+            .map(|d| {
+                let (rest, p) = rosc::decoder::decode_udp(d).expect("valid OSC");
+                assert!(rest.is_empty());
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn vmc_status_is_a_bundle_of_ok_and_time() {
+        let mut enc = OscEncoder::new(OscProtocol::Vmc, OscOptions::default());
+        for (tracking, flag) in [(false, 0), (true, 1)] {
+            enc.encode_status(tracking, 2.5);
+            let p = decoded(&enc);
+            assert_eq!(p.len(), 1);
+            let OscPacket::Bundle(b) = &p[0] else { panic!("a bundle") };
+            assert_eq!(b.timetag, OscTime { seconds: 0, fractional: 1 });
+            assert_eq!(
+                b.content,
+                vec![
+                    OscPacket::Message(message(
+                        "/VMC/Ext/OK",
+                        vec![OscType::Int(1), OscType::Int(3), OscType::Int(0), OscType::Int(flag)]
+                    )),
+                    OscPacket::Message(message("/VMC/Ext/T", vec![OscType::Float(2.5)])),
+                ]
+            );
+        }
+        // VRChat has no status message.
+        let mut enc = OscEncoder::new(OscProtocol::VrChat, OscOptions::default());
+        enc.encode_status(false, 0.0);
+        assert_eq!(enc.datagrams().count(), 0);
+    }
+
+    #[test]
+    fn vrchat_sends_only_the_mapped_trackers() {
+        let options = OscOptions { trackers: TrackerMap::parse("left_foot=4,hip=2").unwrap(), ..Default::default() };
+        let mut enc = OscEncoder::new(OscProtocol::VrChat, options);
+        let pose = Pose {
+            ts_capture_ns: 0,
+            confidence: 1.0,
+            joints_in_head_m: core::array::from_fn(|j| [j as f32 * 0.01, -0.5, 0.2]),
+            rotations: Some([[0.0, 0.0, 0.0, 1.0]; 24]),
+            betas: None,
+            in_view_mask: None,
+        };
+        enc.encode_pose(&pose, 0.0).unwrap();
+        let addrs: Vec<String> = decoded(&enc)
+            .into_iter()
+            .map(|p| match p {
+                OscPacket::Message(m) => m.addr,
+                OscPacket::Bundle(_) => panic!("no bundles for VRChat"),
+            })
+            .collect();
+        assert_eq!(
+            addrs,
+            [
+                "/tracking/trackers/head/position",
+                "/tracking/trackers/head/rotation",
+                "/tracking/trackers/2/position",
+                "/tracking/trackers/2/rotation",
+                "/tracking/trackers/4/position",
+                "/tracking/trackers/4/rotation",
+            ]
+        );
+        // Tracker 4 is the left ankle (joint 7), mirrored.
+        let OscPacket::Message(m) = &decoded(&enc)[4] else { panic!() };
+        assert_eq!(m.args, vec![OscType::Float(-0.07), OscType::Float(-0.5), OscType::Float(0.2)]);
+        let mut no_rot = pose;
+        no_rot.rotations = None;
+        assert!(matches!(enc.encode_pose(&no_rot, 0.0), Err(AvatarError::NoRotations)));
+    }
+
     #[test]
     fn non_loopback_is_refused_unless_allowed() {
         let err = resolve_peer(OscProtocol::Vmc, "192.0.2.10:39539", false).unwrap_err();

@@ -10,12 +10,26 @@ Each pose bone's head in world space at scene frame 1 + i is compared with joint
 mismatch.
 """
 
+import builtins
 import json
 import sys
 
 import bpy
 from bpy_extras.io_utils import axis_conversion
 from mathutils import Vector
+
+
+# Debian's Blender 3.4 runs on Python 3.11, where open()'s "U" mode is gone, but its BVH
+# importer still opens with "rU": drop the "U" (it only meant universal newlines, the
+# default since Python 3).
+_open = builtins.open
+
+
+def _open_without_u(file, mode="r", *a, **k):
+    return _open(file, mode.replace("U", "") if isinstance(mode, str) else mode, *a, **k)
+
+
+builtins.open = _open_without_u
 
 
 def main():
