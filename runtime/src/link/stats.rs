@@ -377,6 +377,7 @@ mod tests {
                 rotations: None,
                 betas: None,
                 root_relative: false,
+                in_view_mask: None,
             }),
         };
         repr.write_to(buf)
