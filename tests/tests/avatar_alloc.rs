@@ -22,6 +22,7 @@ fn pose(i: u64) -> Pose {
             Quat::from_euler(EulerRot::XYZ, 0.3 * (t + j as f32).sin(), 0.2 * t.cos(), 0.1).to_array()
         })),
         betas: None,
+        root_relative: false,
         in_view_mask: Some(0x00ff_ffff),
     }
 }

@@ -282,6 +282,7 @@ mod tests {
             joints_in_head_m: joints,
             rotations: Some(rotations),
             betas: None,
+            root_relative: false,
             in_view_mask: None,
         }
     }

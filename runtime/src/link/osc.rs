@@ -433,6 +433,7 @@ mod tests {
             joints_in_head_m: core::array::from_fn(|j| [j as f32 * 0.01, -0.5, 0.2]),
             rotations: Some([[0.0, 0.0, 0.0, 1.0]; 24]),
             betas: None,
+            root_relative: false,
             in_view_mask: None,
         };
         enc.encode_pose(&pose, 0.0).unwrap();
