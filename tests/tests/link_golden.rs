@@ -97,7 +97,7 @@ fn cases() -> Vec<(String, Repr, Vec<u8>, Vec<u8>)> {
 #[test]
 fn packets_match_the_peer_bytes() {
     let cases = cases();
-    assert_eq!(cases.len(), 8);
+    assert_eq!(cases.len(), 9);
     let mut buf = [0u8; MAX_PACKET_LEN];
     for (name, repr, packet, _) in &cases {
         assert_eq!(repr.buffer_len(), packet.len(), "{name}");

@@ -231,4 +231,12 @@ fn pipeline_marks_the_pose_root_relative() {
         message: f2m_runtime::link::wire::Message::Pose(packet),
     };
     assert_ne!(repr.message.flags() & FLAG_ROOT_RELATIVE, 0);
+    // No joints_aux: the confidence is unknown; no projection: no joint in view.
+    assert!(pose.confidence.is_none() && pose.aux_disagreement_m.is_none());
+    assert_eq!(packet.confidence, f2m_runtime::link::CONFIDENCE_UNKNOWN);
+    assert_eq!(packet.in_view_mask, Some(0));
+    let mut bytes = [0u8; f2m_runtime::link::MAX_PACKET_LEN];
+    let encoded = repr.write_to(&mut bytes);
+    assert_eq!(encoded.len(), f2m_runtime::link::MAX_PACKET_LEN);
+    assert_eq!(f2m_runtime::link::wire::Repr::from_bytes(encoded), Ok(repr));
 }

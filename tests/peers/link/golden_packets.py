@@ -21,7 +21,7 @@ from cobs import cobs
 MAGIC = b"FM"
 VERSION = 2
 KIND_POSE, KIND_HEARTBEAT, KIND_STATUS = 1, 2, 3
-FLAG_ROTATIONS, FLAG_BETAS, FLAG_IN_VIEW = 0x0001, 0x0002, 0x0008
+FLAG_ROTATIONS, FLAG_BETAS, FLAG_ROOT_RELATIVE, FLAG_IN_VIEW = 0x0001, 0x0002, 0x0004, 0x0008
 JOINTS = 24
 BETAS = 10
 
@@ -54,9 +54,10 @@ def betas():
     return [-1.0 + 0.25 * i for i in range(BETAS)]
 
 
-def pose(sequence, ts_capture_ns, ts_emit_ns, confidence, rot, bet, in_view=None):
+def pose(sequence, ts_capture_ns, ts_emit_ns, confidence, rot, bet, in_view=None, root_relative=False):
     flags = (FLAG_ROTATIONS if rot is not None else 0) | (FLAG_BETAS if bet is not None else 0) \
-        | (FLAG_IN_VIEW if in_view is not None else 0)
+        | (FLAG_IN_VIEW if in_view is not None else 0) | (FLAG_ROOT_RELATIVE if root_relative else 0)
+    # root_relative changes no layout: the length is the same with or without it.
     length = 20 + 8 + 4 + JOINTS * 12 + (JOINTS * 16 if rot is not None else 0) \
         + (BETAS * 4 if bet is not None else 0) + (4 if in_view is not None else 0) + 4
     out = header(KIND_POSE, flags, length, sequence, ts_emit_ns)
@@ -127,6 +128,14 @@ def main():
                                            "dropped_stale": 40, "dropped_corrupt": 2,
                                            "camera_reopens": 3},
                       status(10, 3_000_000_000, 1, 19, 1830, 40, 2, 3)))
+    # A root-relative pose (rotmat229 graph) as fish2meshd sends it: no joints_aux, so the
+    # confidence is unknown; no projection, so the in-view mask is 0. Last, so that the
+    # cases above keep their indices.
+    cases.append(case("pose_root_relative",
+                      {"kind": "pose", "sequence": 13, **base, "confidence": -1.0,
+                       "rotations": rotations(), "betas": betas(), "in_view_mask": 0,
+                       "root_relative": True},
+                      pose(13, 1_000_000_000, 1_012_500_000, -1.0, rotations(), betas(), 0, True)))
     root = Path(__file__).resolve().parents[3]
     corpus = root / "fuzz" / "corpus" / "link_decode"
     corpus.mkdir(parents=True, exist_ok=True)
