@@ -24,24 +24,6 @@ from .metrics import mpjpe, pa_mpjpe
 from .train import Split, decode, predict
 
 
-def onnx_params(path: str, split: Split, n: int) -> np.ndarray:
-    import onnx
-    import onnxruntime as ort
-
-    from .quantize import epe_input
-
-    epe = epe_input(onnx.load(path))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
-    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
-    out = []
-    for i in range(n):
-        b = split.batch(np.array([i]))
-        out.append(sess.run(["params"], {"image": b["image"].numpy(), "epe": epe})[0][0])
-    return np.stack(out)
-
-
 def metrics(params: np.ndarray, split: Split, body, mesh_n: int) -> dict:
     dec = JointDecoder(body)
     p = torch.from_numpy(params.astype(np.float32))
@@ -81,7 +63,8 @@ def main(argv=None):
         params = predict(model, split, JointDecoder(body)).numpy()
         src = a.ckpt
     elif a.onnx:
-        params = onnx_params(a.onnx, split, split.n)
+        from .report import onnx_outputs
+        params = onnx_outputs(a.onnx, split)[0]
         src = a.onnx
     else:
         ap.error("--ckpt or --onnx")

@@ -398,7 +398,7 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def load_train(a, rank_seed: int) -> Split:
+def load_train(a) -> Split:
     spec = a.train_splits
     if a.pool_shards:
         parts = resolve_splits(a.data, spec)
@@ -433,7 +433,7 @@ def main(argv=None):
     set_fused(model, True)
     body = load_body_npz(a.body)
     decoder = JointDecoder(body)
-    train = load_train(a, rank)
+    train = load_train(a)
     val = Split(a.data, a.val_split, a.val_n)
     for name, s in (("train", train), ("val", val)):
         if tuple(s.images.shape[1:3]) != tuple(cfg.input_hw):
@@ -511,7 +511,7 @@ def main(argv=None):
         while step < a.steps and not stop["now"]:
             if a.reload_every and step % a.reload_every == 0 and step > state["step"]:
                 try:
-                    train = load_train(a, rank)
+                    train = load_train(a)
                 except (OSError, ValueError) as e:  # a shard removed or half-written: keep the old pool
                     print(f"step {step}: keeping the current shards ({e})", flush=True)
             # Each step draws a fresh random batch (data position = the RNG state; with a
