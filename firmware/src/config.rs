@@ -25,6 +25,10 @@ struct FileConfig {
     slow_ms: Option<u64>,
     camera: Option<CameraFile>,
     allow_remote_osc: Option<bool>,
+    /// The pre-shared link key file (`f2m keygen`).
+    key: Option<PathBuf>,
+    /// Send the joints link unsealed (bring-up only).
+    plaintext: Option<bool>,
     filter: Option<FilterFile>,
     vrchat: Option<VrChatFile>,
     vmc: Option<VmcFile>,
@@ -127,6 +131,7 @@ pub struct CameraConfig {
 pub struct Config {
     pub source: SourceSpec,
     pub link: LinkSpec,
+    pub security: Security,
     pub model: PathBuf,
     /// Why `model` is the one it is when neither the CLI nor the file named it.
     pub model_note: Option<String>,
@@ -152,6 +157,16 @@ fn default_model() -> (PathBuf, String) {
         PathBuf::from("models/edge/edge_int8.onnx"),
         |p| p.exists(),
     )
+}
+
+/// How the joints link leaves the daemon.
+#[derive(Debug, Clone)]
+pub enum Security {
+    /// Sealed with the pre-shared key read from this file (`link::secure`).
+    Sealed { key: f2m_runtime::link::LinkKey, path: PathBuf },
+    /// Unsealed: the OSC links (which have no security of their own, loopback by
+    /// default), or the joints link for bring-up when the configuration says so.
+    Plaintext,
 }
 
 pub struct Partial {
@@ -185,6 +200,35 @@ impl Partial {
             (Some(l), _) => l.clone(),
             (None, Some(l)) => l.parse().map_err(|e: String| anyhow::anyhow!("{name}: link: {e}"))?,
             (None, None) => bail!("--link is required (or `link` in the config file)"),
+        };
+        // Flags override the file: `--key` or `--plaintext` on the command line wins over
+        // `key` / `plaintext` in the config. A key in the config file is for the joints
+        // link; an OSC link ignores it. `--key` with an OSC link is a mistake.
+        let (key, plaintext) = match (&cli.key, cli.plaintext) {
+            (Some(_), true) => bail!("--key and --plaintext: pick one"),
+            (Some(k), false) => (Some(k.clone()), false),
+            (None, true) => (None, true),
+            (None, false) if link.is_osc() => (None, false),
+            (None, false) => (f.key.clone(), f.plaintext.unwrap_or(false)),
+        };
+        let security = match (key, plaintext) {
+            (Some(_), _) if link.is_osc() => bail!(
+                "--key: `{}` links are OSC, which has no authentication or encryption (loopback only unless \
+                 allow_remote_osc); the key seals the project's own udp: and serial: links",
+                if let LinkSpec::Osc { protocol, .. } = &link { protocol.name() } else { "osc" }
+            ),
+            (Some(_), true) => bail!("{name}: both `key` and `plaintext = true`: pick one"),
+            (Some(path), false) => {
+                let key = f2m_runtime::link::secure::keyfile::load(&path)?;
+                Security::Sealed { key, path }
+            }
+            (None, _) if link.is_osc() => Security::Plaintext,
+            (None, true) => Security::Plaintext,
+            (None, false) => bail!(
+                "the joints link would be plaintext: anyone on the network could read the wearer's poses and forge \
+                 them. Give --key FILE (made by `f2m keygen`; `key` in the config), or for bring-up --plaintext \
+                 (`plaintext = true` in the config)"
+            ),
         };
         let cam = f.camera.unwrap_or_default();
         let camera = CameraConfig {
@@ -252,6 +296,7 @@ impl Partial {
             osc,
             source,
             link,
+            security,
             model,
             model_note,
             calib: cli.calib.clone().or(f.calib).unwrap_or_else(|| PathBuf::from("calib/default.toml")),

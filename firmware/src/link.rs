@@ -12,7 +12,9 @@ use std::io::Write as _;
 use std::path::PathBuf;
 
 use f2m_runtime::link::osc::{OscLink, OscOptions, OscProtocol};
-use f2m_runtime::link::{FramedWriter, Message, TrackingState, UdpLink};
+use f2m_runtime::link::{BootId, FramedWriter, Message, Sealer, TrackingState, UdpLink};
+
+use crate::config::Security;
 
 /// The `--link` argument.
 #[derive(Clone, Debug, PartialEq)]
@@ -142,16 +144,42 @@ fn is_tty(path: &std::path::Path) -> bool {
 }
 
 impl Link {
-    pub fn open(spec: &LinkSpec, osc: OscOptions) -> Result<Link, String> {
+    pub fn open(spec: &LinkSpec, osc: OscOptions, security: &Security) -> Result<Link, String> {
+        // A fresh boot id per start: the nonce of every sealed packet is boot id + counter.
+        let sealer = match security {
+            Security::Sealed { key, .. } => Some(Sealer::new(
+                key,
+                BootId::generate().map_err(|e| format!("link key: the OS random source failed: {e}"))?,
+            )),
+            Security::Plaintext => None,
+        };
+        Self::open_sealed(spec, osc, sealer)
+    }
+
+    fn open_sealed(spec: &LinkSpec, osc: OscOptions, sealer: Option<Sealer>) -> Result<Link, String> {
+        if sealer.is_some() && matches!(spec, LinkSpec::Osc { .. }) {
+            return Err("a link key cannot seal an OSC link".into());
+        }
         match spec {
             LinkSpec::Osc { protocol, peer } => OscLink::connect(*protocol, peer, osc)
                 .map(|link| Link::Osc { link, origin_ns: f2m_runtime::link::clock::monotonic_now_ns() })
                 .map_err(|e| e.to_string()),
-            LinkSpec::Udp { peer } => UdpLink::connect(peer).map(Link::Udp).map_err(|e| e.to_string()),
+            LinkSpec::Udp { peer } => UdpLink::connect(peer)
+                .map(|u| {
+                    Link::Udp(match sealer {
+                        Some(k) => u.with_sealer(k),
+                        None => u,
+                    })
+                })
+                .map_err(|e| e.to_string()),
             LinkSpec::Serial { path, baud } if is_tty(path) => {
                 let s = linux_embedded_hal::Serial::open(path.display().to_string(), *baud)
                     .map_err(|e| format!("{}: cannot open the serial port at {baud} baud: {e}", path.display()))?;
-                Ok(Link::Uart(FramedWriter::new(NbSerial(s))))
+                let w = FramedWriter::new(NbSerial(s));
+                Ok(Link::Uart(match sealer {
+                    Some(k) => w.with_sealer(k),
+                    None => w,
+                }))
             }
             LinkSpec::Serial { path, .. } => {
                 let f = std::fs::OpenOptions::new()
@@ -159,7 +187,11 @@ impl Link {
                     .append(true)
                     .open(path)
                     .map_err(|e| format!("{}: cannot open the byte link: {e}", path.display()))?;
-                Ok(Link::File(FramedWriter::new(StdWrite(f))))
+                let w = FramedWriter::new(StdWrite(f));
+                Ok(Link::File(match sealer {
+                    Some(k) => w.with_sealer(k),
+                    None => w,
+                }))
             }
         }
     }

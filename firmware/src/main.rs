@@ -94,6 +94,21 @@ struct Cli {
     /// parameters): default on for `vmc:` / `vrchat:` links, off for the joints link.
     #[arg(long, value_name = "on|off")]
     filter: Option<String>,
+    /// Seal the joints link with this pre-shared key file (`f2m keygen`; owner-only,
+    /// mode 0600). `key` in the config.
+    #[arg(long, value_name = "FILE")]
+    key: Option<PathBuf>,
+    /// Send the joints link unsealed, for bring-up (`plaintext = true` in the config).
+    /// Without `--key` or this, the daemon refuses to start on a udp: or serial: link.
+    #[arg(long)]
+    plaintext: bool,
+    /// Trust only artefacts signed by this Ed25519 public key (`f2m sign-keygen`,
+    /// `f2m sign`): the config file, the model, the tables directory's remap.f2mt and
+    /// epe.f2mt, the body model or blob file and the calibration file must each have a
+    /// valid FILE.sig, or the daemon refuses to start, naming the file. Tables and body
+    /// linked into this binary are part of the binary.
+    #[arg(long, value_name = "KEY.pub")]
+    trust: Option<PathBuf>,
     /// Print one line per pose on stderr.
     #[arg(long, short)]
     verbose: bool,
@@ -137,11 +152,100 @@ fn state_of(v: u8) -> TrackingState {
     TrackingState::from_u8(v).unwrap_or(TrackingState::Error)
 }
 
+/// Heartbeats and status packets before the frame loop runs (waiting for the camera,
+/// loading the model), and the last status when start-up fails.
+struct EarlyReporter {
+    every: Duration,
+    next: Instant,
+}
+
+impl EarlyReporter {
+    fn new(heartbeat_ms: u64) -> Self {
+        EarlyReporter { every: Duration::from_millis(heartbeat_ms), next: Instant::now() }
+    }
+
+    fn report(&mut self, link: &mut Link, state: TrackingState, code: u16, t_start: Instant) {
+        if Instant::now() < self.next {
+            return;
+        }
+        self.next = Instant::now() + self.every;
+        let hb = Message::Heartbeat(Heartbeat {
+            frames_captured: 0,
+            frames_dropped: 0,
+            uptime_ns: t_start.elapsed().as_nanos() as u64,
+        });
+        let _ = link.send(monotonic_now_ns(), &hb);
+        self.finish(link, state, code);
+    }
+
+    fn finish(&mut self, link: &mut Link, state: TrackingState, code: u16) {
+        let st = Message::Status(Status {
+            state,
+            code,
+            frames_captured: 0,
+            dropped_stale: 0,
+            dropped_corrupt: 0,
+            camera_reopens: 0,
+        });
+        let _ = link.send(monotonic_now_ns(), &st);
+        let _ = link.flush();
+    }
+}
+
+/// `--trust`: every file the daemon will read as an artefact must carry a valid signature.
+fn verify_artefacts(cfg: &Config, pk: &f2m_runtime::signing::VerifyingKey) -> Result<()> {
+    let mut files = vec![("model", cfg.model.clone())];
+    if let config::TablesSpec::Dir(d) = &cfg.tables {
+        files.push(("tables", d.join("remap.f2mt")));
+        files.push(("tables", d.join("epe.f2mt")));
+    }
+    match &cfg.body {
+        config::BodySpec::Npz(p) | config::BodySpec::Blob(p) => files.push(("body", p.clone())),
+        config::BodySpec::Flash => {}
+    }
+    if !matches!(cfg.source, SourceSpec::Recording { .. }) {
+        files.push(("calibration", cfg.calib.clone()));
+    }
+    for (what, f) in files {
+        f2m_runtime::signing::verify(&f, pk).with_context(|| format!("refusing the {what}"))?;
+    }
+    Ok(())
+}
+
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    // The trust root comes from the command line only (never from the file it checks).
+    let trusted = match &cli.trust {
+        Some(p) => Some(f2m_runtime::signing::load_public(p).context("--trust")?),
+        None => None,
+    };
+    if let (Some(pk), Some(cfg_path)) = (&trusted, &cli.config) {
+        f2m_runtime::signing::verify(cfg_path, pk).context("refusing the configuration")?;
+    }
     let cfg = Config::load(cli.config.as_deref())?.with_cli(&cli)?;
+    if let Some(pk) = &trusted {
+        verify_artefacts(&cfg, pk)?;
+        eprintln!("fish2meshd: every artefact verified under key {}", f2m_runtime::signing::key_id(pk));
+    }
     install_signal_handlers();
     let t_start = Instant::now();
+
+    // The link first: from here on the receiver hears heartbeats and a status saying what
+    // the daemon is waiting for or why it stopped (PROTOCOL.md, "Heartbeat").
+    let mut link = Link::open(&cfg.link, cfg.osc, &cfg.security)
+        .map_err(anyhow::Error::msg)
+        .context("opening the link")?;
+    match &cfg.security {
+        config::Security::Sealed { key, path } => {
+            eprintln!("fish2meshd: link sealed with key id {} from {}", key.id, path.display())
+        }
+        config::Security::Plaintext if !cfg.link.is_osc() => eprintln!(
+            "fish2meshd: WARNING: the joints link is PLAINTEXT (bring-up mode): anyone on the network can read \
+             and forge the wearer's poses; use --key"
+        ),
+        config::Security::Plaintext => {}
+    }
+    let mut early = EarlyReporter::new(cfg.heartbeat_ms);
 
     // Source first: a recording carries its own calibration.
     let mut recorded_calib = None;
@@ -165,17 +269,26 @@ fn run() -> Result<()> {
                 buffers: cfg.camera.buffers,
                 timeout: Duration::from_millis(cfg.camera.timeout_ms),
             };
-            // A camera that is not there yet at start is waited for, like one that goes.
+            // A camera that is not there yet at start is waited for, like one that goes,
+            // reporting `NoCamera` (with the errno) on the link meanwhile.
             let mut backoff = Duration::from_millis(100);
             loop {
                 match V4lSource::open(device.clone(), req) {
                     Ok(s) => break Box::new(s),
                     Err(e) => {
-                        if STOP.load(Ordering::SeqCst) {
-                            bail!("stopped while waiting for the camera: {e}");
-                        }
+                        // ENOENT when there is no device node; otherwise the state says it.
+                        let code = if device.exists() { 0 } else { 2 };
                         eprintln!("fish2meshd: {e}; retrying in {backoff:?}");
-                        std::thread::sleep(backoff);
+                        let until = Instant::now() + backoff;
+                        while Instant::now() < until {
+                            early.report(&mut link, TrackingState::NoCamera, code, t_start);
+                            if STOP.load(Ordering::SeqCst) {
+                                eprintln!("fish2meshd: stopped while waiting for the camera ({e})");
+                                early.finish(&mut link, TrackingState::NoCamera, code);
+                                return Ok(());
+                            }
+                            std::thread::sleep(Duration::from_millis(50).min(until.saturating_duration_since(Instant::now())));
+                        }
                         backoff = (backoff * 2).min(Duration::from_secs(2));
                     }
                 }
@@ -201,14 +314,21 @@ fn run() -> Result<()> {
         decoder,
         tables: flash::table_source(&cfg.tables)?,
     };
-    let (mut pipeline, report) = builder.build(layout).map_err(|e| {
-        let hint = match e.to_string().contains("(built in)") {
-            true => "; the tables linked into this binary are for another lens or model: pass \
-                     --tables <dir> (made by `f2m tables`), --tables build, or rebuild with FISH2MESHD_TABLES=<dir>",
-            false => "",
-        };
-        anyhow::anyhow!("refusing to start with model {}: {e}{hint}", cfg.model.display())
-    })?;
+    let (mut pipeline, report) = match builder.build(layout) {
+        Ok(built) => built,
+        Err(e) => {
+            let text = e.to_string();
+            let tables = text.contains("(built in)") || text.contains("table");
+            let hint = match text.contains("(built in)") {
+                true => "; the tables linked into this binary are for another lens or model: pass \
+                         --tables <dir> (made by `f2m tables`), --tables build, or rebuild with FISH2MESHD_TABLES=<dir>",
+                false => "",
+            };
+            // PROTOCOL.md status codes: 1000 model failed to load, 1002 a table refused.
+            early.finish(&mut link, TrackingState::Error, if tables { 1002 } else { 1000 });
+            bail!("refusing to start with model {}: {e}{hint}", cfg.model.display());
+        }
+    };
     eprintln!(
         "fish2meshd: {} -> model {} ({}, {}x{}), tables {}, ready in {:.0} ms",
         source.describe(),
@@ -222,7 +342,6 @@ fn run() -> Result<()> {
     if let Some(note) = &cfg.model_note {
         eprintln!("fish2meshd: shipped default graph for this CPU ({note}); --model or `model` in the config picks another");
     }
-    let mut link = Link::open(&cfg.link, cfg.osc).map_err(anyhow::Error::msg).context("opening the link")?;
     let mut filter = match cfg.filter {
         Some(p) => Some(f2m_runtime::filter::PoseFilter::new(p)?),
         None => None,

@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use f2m_runtime::link::{Message, UdpReceiver};
+use f2m_runtime::link::secure::keyfile;
+use f2m_runtime::link::{Message, Opener, TrackingState, UdpReceiver};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -15,6 +16,9 @@ fn root() -> PathBuf {
 
 fn daemon(port: u16, extra: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_fish2meshd"));
+    if !extra.contains(&"--key") {
+        c.arg("--plaintext");
+    }
     c.current_dir(root())
         .arg("--source")
         .arg(format!("recording:{}", root().join("tests/fixtures/replay_small.f2mrec").display()))
@@ -72,7 +76,7 @@ fn shipped_model_runs_on_the_tables_in_flash() {
     let port = rx.local_addr().port();
     let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
         .current_dir(root())
-        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "3", "--no-pace"])
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "3", "--no-pace", "--plaintext"])
         .arg("--link")
         .arg(format!("udp:127.0.0.1:{port}"))
         .stdout(Stdio::null())
@@ -90,7 +94,7 @@ fn shipped_model_runs_on_the_tables_in_flash() {
 fn tables_in_flash_for_another_model_refuse_to_start() {
     let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
         .current_dir(root())
-        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "1", "--link", "udp:127.0.0.1:9"])
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "1", "--link", "udp:127.0.0.1:9", "--plaintext"])
         .arg("--model")
         .arg(root().join("tests/fixtures/random_edge.onnx"))
         .stdout(Stdio::null())
@@ -166,4 +170,122 @@ fn slow_inference_drops_stale_frames_and_keeps_latency_bounded() {
     let r = drain(&mut rx, |r| r.poses.len() >= 12, Duration::from_secs(5));
     assert_eq!(r.poses.len(), 12);
     eprintln!("{}", stderr.lines().last().unwrap_or(""));
+}
+
+/// A fresh owner-only key file in a directory of its own.
+fn key_file(name: &str) -> (PathBuf, f2m_runtime::link::LinkKey) {
+    let dir = std::env::temp_dir().join(format!("f2m-daemon-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("link.key");
+    let key = keyfile::generate(7).unwrap();
+    keyfile::write(&path, &key).unwrap();
+    (path, key)
+}
+
+#[test]
+fn sealed_link_end_to_end_and_a_plaintext_receiver_gets_nothing() {
+    let (path, key) = key_file("sealed");
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap().with_opener(Opener::new(&key));
+    let port = rx.local_addr().port();
+    let out = daemon(port, &["--frames", "4", "--no-pace", "--key", path.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "fish2meshd failed: {stderr}");
+    assert!(stderr.contains("link sealed with key id 7"), "{stderr}");
+    let r = drain(&mut rx, |r| r.poses.len() >= 4 && r.status >= 2, Duration::from_secs(5));
+    assert_eq!(r.poses.len(), 4, "{stderr}");
+    let c = *rx.secure_counts().unwrap();
+    assert_eq!(c.dropped(), 0, "{c:?}");
+    assert_eq!(c.boots, 1);
+
+    // The same daemon to a receiver that does not hold the key: everything refused.
+    let mut plain = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = plain.local_addr().port();
+    let out = daemon(port, &["--frames", "2", "--no-pace", "--key", path.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success());
+    let r = drain(&mut plain, |_| false, Duration::from_millis(500));
+    assert_eq!(r.poses.len() + r.status as usize + r.heartbeats as usize, 0, "a sealed packet read as plaintext");
+    assert!(plain.stats().corrupt >= 4, "sealed packets are not FM packets: {:?}", plain.stats().corrupt);
+}
+
+#[test]
+fn refuses_an_unsealed_link_unless_told_and_a_readable_key() {
+    let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "1", "--link", "udp:127.0.0.1:9"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("plaintext") && stderr.contains("--key"), "{stderr}");
+
+    let (path, _) = key_file("perm");
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "recording:models/demo/demo.f2mrec", "--frames", "1", "--link", "udp:127.0.0.1:9", "--key"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains(path.to_str().unwrap()) && stderr.contains("0644") && stderr.contains("0600"), "{stderr}");
+}
+
+#[test]
+fn reports_on_the_link_while_the_camera_is_missing_and_exits_0_on_sigterm() {
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "v4l:/dev/video-f2m-missing", "--plaintext", "--link"])
+        .arg(format!("udp:127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (mut heartbeats, mut no_camera) = (0, None);
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) && (heartbeats < 2 || no_camera.is_none()) {
+        if let Ok(Some(a)) = rx.recv(Some(Duration::from_millis(50))) {
+            match a.repr.message {
+                Message::Heartbeat(_) => heartbeats += 1,
+                Message::Status(s) if s.state == TrackingState::NoCamera => no_camera = Some(s.code),
+                _ => {}
+            }
+        }
+    }
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    assert!(heartbeats >= 2, "heartbeats while waiting: {heartbeats}");
+    assert_eq!(no_camera, Some(2), "NoCamera with ENOENT");
+    assert!(status.success(), "SIGTERM while waiting exits 0: {status:?}");
+}
+
+#[test]
+fn a_model_that_fails_to_load_is_reported_with_status_1000() {
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let out = Command::new(env!("CARGO_BIN_EXE_fish2meshd"))
+        .current_dir(root())
+        .args(["--source", "recording:tests/fixtures/replay_small.f2mrec", "--frames", "1", "--plaintext"])
+        .args(["--model", "tests/fixtures/no-such-model.onnx", "--tables", "build", "--link"])
+        .arg(format!("udp:127.0.0.1:{port}"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let mut code = None;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) && code.is_none() {
+        if let Ok(Some(a)) = rx.recv(Some(Duration::from_millis(50))) {
+            if let Message::Status(s) = a.repr.message {
+                if s.state == TrackingState::Error {
+                    code = Some(s.code);
+                }
+            }
+        }
+    }
+    assert_eq!(code, Some(1000), "{}", String::from_utf8_lossy(&out.stderr));
 }

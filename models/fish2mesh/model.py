@@ -60,6 +60,16 @@ class Config:
     #   export.
     aux_joints: bool = False
     aux_heatmap_stage: int = -1
+    # Patch embedding: "patch" (one patch x patch conv, as Swin) or "conv" (a convolutional
+    # stem of stride-2 3x3 convolutions down to the same token grid: local edges before the
+    # first attention, which learns far faster from scratch on few images; same token grid,
+    # the EPE is added after it exactly as before).
+    stem: str = "patch"
+    # Per-joint pooling of the final map: 24 learned attention maps over the final tokens
+    # (softmax over tokens), each pooling a joint's feature and read out by a soft-argmax as
+    # the joint's equirect (u, v), supervised like the heatmaps; the pooled features join the
+    # grid features in the heads (0: off).
+    joint_pool_dim: int = 0
 
     @property
     def tokens_hw(self) -> tuple[int, int]:
@@ -223,7 +233,22 @@ class Fish2Mesh(nn.Module):
         self.cfg = cfg
         c = cfg.dim
         th, tw = cfg.tokens_hw
-        self.patch_embed = nn.Conv2d(3, c, kernel_size=cfg.patch, stride=cfg.patch)
+        if cfg.stem == "patch":
+            self.patch_embed = nn.Conv2d(3, c, kernel_size=cfg.patch, stride=cfg.patch)
+        elif cfg.stem == "conv":
+            n2 = int(round(math.log2(cfg.patch)))
+            if 2 ** n2 != cfg.patch or n2 < 1:
+                raise ValueError(f"stem conv needs a power-of-two patch, got {cfg.patch}")
+            layers, cin = [], 3
+            for i in range(n2):
+                cout = c if i == n2 - 1 else max(8, c >> (n2 - 1 - i))
+                layers.append(nn.Conv2d(cin, cout, 3, stride=2, padding=1))
+                if i < n2 - 1:
+                    layers.append(nn.GELU())
+                cin = cout
+            self.patch_embed = nn.Sequential(*layers)
+        else:
+            raise ValueError(f"stem {cfg.stem!r}: expected patch | conv")
         self.embed_norm = nn.LayerNorm(c)
         # The learned position table (the graph's unused initializer `fish2mesh.epe_table`).
         if cfg.epe == "sphere":
@@ -261,10 +286,20 @@ class Fish2Mesh(nn.Module):
             if res[0] % g or res[1] % g:
                 raise ValueError(f"head_grid {g} must divide the final map {res}")
             self.cell = nn.Linear(dim, cfg.head_cell_dim)
-            self.trunk = nn.Sequential(nn.Linear(g * g * cfg.head_cell_dim, hid), nn.GELU())
+            n_in = g * g * cfg.head_cell_dim
         else:
             self.cell = None
-            self.trunk = nn.Sequential(nn.Linear(dim, hid), nn.GELU())
+            n_in = dim
+        if cfg.joint_pool_dim:
+            self.joint_logits = nn.Linear(dim, N_JOINTS)
+            self.joint_feat = nn.Linear(dim, cfg.joint_pool_dim)
+            n_in += N_JOINTS * cfg.joint_pool_dim
+            fh, fw = res
+            gv, gu = torch.meshgrid((torch.arange(fh) + 0.5) / fh, (torch.arange(fw) + 0.5) / fw, indexing="ij")
+            self.register_buffer("pool_uv", torch.stack([gu.reshape(-1), gv.reshape(-1)], -1), persistent=False)
+        else:
+            self.joint_logits = None
+        self.trunk = nn.Sequential(nn.Linear(n_in, hid), nn.GELU())
         # Multi-task heads on the pooled features.
         self.head_orient = nn.Linear(hid, 6)
         self.head_pose = nn.Linear(hid, (N_JOINTS - 1) * 6)
@@ -315,7 +350,7 @@ class Fish2Mesh(nn.Module):
     def epe_tensor(self) -> torch.Tensor:
         """`POS[index]` as `[1, T, C]` (zeros for `none`): what the runtime feeds as `epe`."""
         if self.epe_table is None:
-            return torch.zeros(1, self.cfg.n_tokens, self.cfg.dim, device=self.patch_embed.weight.device)
+            return torch.zeros(1, self.cfg.n_tokens, self.cfg.dim, device=next(self.parameters()).device)
         return self.epe_table[self.epe_idx].unsqueeze(0)
 
     def forward(self, image, epe):
@@ -340,13 +375,20 @@ class Fish2Mesh(nn.Module):
             if i < len(self.merges):
                 x = self.merges[i](x)
         x = self.norm(x)
+        b = x.shape[0]
         if self.cell is None:
-            f = self.trunk(x.mean(dim=1))
+            feats = [x.mean(dim=1)]
         else:
             g = self.cfg.head_grid
-            (h, w), b, c = self.final_hw, x.shape[0], x.shape[2]
-            x = x.view(b, g, h // g, g, w // g, c).mean(dim=(2, 4))  # [B, g, g, C]
-            f = self.trunk(self.cell(x).reshape(b, -1))
+            (h, w), c = self.final_hw, x.shape[2]
+            xg = x.view(b, g, h // g, g, w // g, c).mean(dim=(2, 4))  # [B, g, g, C]
+            feats = [self.cell(xg).reshape(b, -1)]
+        if self.joint_logits is not None:
+            att = self.joint_logits(x).transpose(1, 2).softmax(dim=-1)  # [B, 24, L]
+            feats.append((att @ self.joint_feat(x)).reshape(b, -1))  # [B, 24 * d]
+            if heat:
+                res["pool_uv"] = att.float() @ self.pool_uv  # [B, 24, 2]
+        f = self.trunk(feats[0] if len(feats) == 1 else torch.cat(feats, dim=1))
         res["params"] = torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)
         if self.head_joints is not None:
             res["joints_aux"] = self.head_joints(f).view(-1, N_JOINTS, 3)

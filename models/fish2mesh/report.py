@@ -91,7 +91,11 @@ def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec) -> 
                                   "best": float(per.min())}
     acts = getattr(split, "activity", None)
     if acts is not None:
-        r["per_activity_pa_mm"] = {str(a): float(e_pa[acts[:n] == a].mean()) for a in np.unique(acts[:n])}
+        names = split.meta[0].get("activities") if getattr(split, "meta", None) else None
+        label = (lambda a: names[int(a)] if names and 0 <= int(a) < len(names) else str(a))
+        r["per_activity_pa_mm"] = {label(a): {"pa_mpjpe_mm": float(e_pa[acts[:n] == a].mean()),
+                                              "mpjpe_mm": float(e[acts[:n] == a].mean()),
+                                              "frames": int((acts[:n] == a).sum())} for a in np.unique(acts[:n])}
     if joints_aux is not None:
         rel = joints.numpy() - joints.numpy()[:, :1]
         d = np.linalg.norm(rel - joints_aux, axis=-1).mean(-1)

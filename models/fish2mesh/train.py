@@ -231,6 +231,11 @@ def losses(out: dict, b, decoder, w):
         l_heat = ((out["heat_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
         total = total + w["w_heat"] * l_heat
         parts["heat"] = l_heat.item()
+    if "pool_uv" in out and w["w_heat"] > 0:
+        mu = b["mask_uv"][..., None]
+        l_pool = ((out["pool_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
+        total = total + w["w_heat"] * l_pool
+        parts["pool"] = l_pool.item()
     return total, parts, joints
 
 
@@ -285,14 +290,38 @@ class Ema:
                 self.shadow[k].copy_(v)
 
 
-def lr_at(step: int, base: float, warmup: int, decay_at: int | None = None, decay_steps: int = 0) -> float:
-    """Warm-up, then constant; an optional final linear cool-down to 5 % from `decay_at`."""
-    if step < warmup:
-        return base * (step + 1) / warmup
+def lr_at(step: int, base: float, warmup: int, decay_at: int | None = None, decay_steps: int = 0,
+          warm_from: int = 0) -> float:
+    """Warm-up (from step `warm_from`: a run continued from grown weights warms up again),
+    then constant; an optional final linear cool-down to 5 % from `decay_at`."""
+    if step - warm_from < warmup:
+        return base * (step - warm_from + 1) / warmup
     if decay_at is not None and step >= decay_at:
         p = min(1.0, (step - decay_at) / max(1, decay_steps))
         return base * (1.0 - 0.95 * p)
     return base
+
+
+def load_expanding(model: Fish2Mesh, sd: dict, name: str) -> list[str]:
+    """Load `sd` into `model`, growing where the model is a function-preserving extension:
+    the heads' trunk may take more inputs (new per-joint features appended after the old
+    ones get zero weights, so the grown model computes what the old one did). Returns the
+    model's parameters that `sd` did not have (freshly initialised)."""
+    own = model.state_dict()
+    new = {}
+    for k, v in sd.items():
+        if k not in own:
+            sys.exit(f"{name}: key {k} is not in the model (variant or overrides differ)")
+        if own[k].shape == v.shape:
+            new[k] = v
+        elif k == "trunk.0.weight" and v.ndim == 2 and v.shape[0] == own[k].shape[0] and v.shape[1] < own[k].shape[1]:
+            w = torch.zeros_like(own[k])
+            w[:, :v.shape[1]] = v
+            new[k] = w
+        else:
+            sys.exit(f"{name}: {k} is {tuple(v.shape)}, the model expects {tuple(own[k].shape)}")
+    model.load_state_dict(new, strict=False)
+    return [k for k in own if k not in new]
 
 
 def save(path, model, ema, opt, state: dict, cfg, args, rng):
@@ -392,7 +421,9 @@ def parse_args(argv=None):
     ap.add_argument("--train-splits", default="train", help="comma list of globs over split folders of --data")
     ap.add_argument("--reload-every", type=int, default=0, help="re-read --train-splits every K steps (new shards)")
     ap.add_argument("--pool-shards", type=int, default=0, help="with --reload-every: train on the newest K shards only")
-    ap.add_argument("--init", help="start from these weights (fine-tuning; an ema.pt or last.pt)")
+    ap.add_argument("--init", help="start from these weights (fine-tuning; an ema.pt or last.pt); the heads may grow")
+    ap.add_argument("--init-continue", action="store_true",
+                    help="with --init: carry its step, images and training time on (one run, grown), warming up again")
     ap.add_argument("--plot", default=None, help="training-curve PNG")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop (checkpointed, resumable) after this long")
     return ap.parse_args(argv)
@@ -443,20 +474,25 @@ def main(argv=None):
     model.set_mean_params(matrix_to_rot6d(torch.from_numpy(train.rotmats[:, 0])).mean(0),
                           torch.from_numpy(train.cam_t_m).mean(0),
                           torch.from_numpy(train.joints_in_cam_m - train.joints_in_cam_m[:, :1]).mean(0))
+    init_state = None
     if a.init:
         ck = torch.load(a.init, map_location="cpu", weights_only=False)
-        missing, unexpected = model.load_state_dict(ck["ema"] if ck.get("ema") is not None else ck["model"], strict=False)
-        if unexpected:
-            sys.exit(f"{a.init}: keys the model does not have: {unexpected}")
+        missing = load_expanding(model, ck["ema"] if ck.get("ema") is not None else ck["model"], a.init)
         if missing:
             print(f"{a.init}: new (freshly initialised) parameters: {missing}", flush=True)
+        if a.init_continue:
+            init_state = {"step": int(ck["step"]), "images": int(ck.get("images", ck["step"] * a.batch)),
+                          "train_seconds": float(ck.get("train_seconds", 0.0)), "warm_from": int(ck["step"]),
+                          "init_from": f"{a.init} step {int(ck['step'])}"}
     decay, no_decay = [], []
     for n_, p in model.named_parameters():
         (no_decay if p.ndim < 2 or "epe_table" in n_ else decay).append(p)
     opt = torch.optim.AdamW([{"params": decay, "weight_decay": a.wd}, {"params": no_decay, "weight_decay": 0.0}],
                             lr=a.lr, betas=(0.9, 0.999))
     ema = Ema(model, a.ema)
-    state = {"step": 0, "images": 0, "train_seconds": 0.0}
+    state = {"step": 0, "images": 0, "train_seconds": 0.0, "warm_from": 0}
+    if init_state is not None:
+        state.update(init_state)
     last = os.path.join(a.out, "last.pt")
     if os.path.exists(last):
         ck = torch.load(last, map_location="cpu", weights_only=False)
@@ -464,7 +500,9 @@ def main(argv=None):
         ema.shadow = ck["ema"]
         opt.load_state_dict(ck["opt"])
         state = {"step": ck["step"], "images": ck.get("images", ck["step"] * a.batch),
-                 "train_seconds": ck.get("train_seconds", 0.0)}
+                 "train_seconds": ck.get("train_seconds", 0.0), "warm_from": ck.get("warm_from", 0)}
+        if "init_from" in ck:
+            state["init_from"] = ck["init_from"]
         if world == 1:
             rng.bit_generator.state = ck["np_rng"]
             torch.set_rng_state(ck["torch_rng"])
@@ -521,7 +559,7 @@ def main(argv=None):
             b = train.batch(idx, rng)
             b = {k: v.to(device, non_blocking=True) for k, v in b.items()}
             for g in opt.param_groups:
-                g["lr"] = lr_at(step, a.lr, a.warmup, a.decay_at, a.decay_steps)
+                g["lr"] = lr_at(step, a.lr, a.warmup, a.decay_at, a.decay_steps, state["warm_from"])
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 out = fwd(b["image"])
             loss, parts, joints = losses(out, b, decoder.to(device), weights)

@@ -15,6 +15,7 @@
 //! - [`filter`]: the One Euro filter on joints and rotations. `no_std`, no allocation.
 //! - [`frame`]: pixel formats (YUYV, GREY, RGB24, MJPEG) and their conversion to RGB8.
 //! - [`recording`]: the crash-safe recording format (`std`).
+//! - [`signing`]: detached Ed25519 signatures over the artefacts the device trusts (`std`).
 //! - [`model`] and [`pipeline`]: tract inference and the end-to-end frame -> pose path
 //!   (feature `model`).
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -38,6 +39,10 @@ pub mod table;
 pub mod metrics;
 #[cfg(feature = "std")]
 pub mod recording;
+#[cfg(feature = "std")]
+pub mod signing;
+#[cfg(feature = "std")]
+pub mod fuzzing;
 #[cfg(feature = "std")]
 pub mod handoff;
 #[cfg(feature = "capture")]

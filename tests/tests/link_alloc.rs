@@ -1,5 +1,5 @@
 //! The link's per-packet path allocates nothing: emit, COBS framing, stream decoding,
-//! parsing and book-keeping, UDP send and receive. Counted with a global allocator.
+//! parsing and book-keeping, UDP send and receive, plaintext and sealed. Counted with a global allocator.
 
 mod link_common;
 
@@ -18,6 +18,13 @@ fn per_packet_path_does_not_allocate() {
     let sent = link_common::packets(31, 0, 1200, 1_000);
     let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
     let mut tx = UdpLink::connect(&rx.local_addr().to_string()).unwrap();
+    // The sealed link (XChaCha20-Poly1305, replay window) on a second pair.
+    let key = f2m_runtime::link::LinkKey { id: 3, key: [0x42; 32] };
+    let boot = f2m_runtime::link::BootId::new(1, [5; 8]);
+    let mut srx = UdpReceiver::bind("127.0.0.1:0").unwrap().with_opener(f2m_runtime::link::Opener::new(&key));
+    let mut stx = UdpLink::connect(&srx.local_addr().to_string())
+        .unwrap()
+        .with_sealer(f2m_runtime::link::Sealer::new(&key, boot));
     let mut decoder = FrameDecoder::new();
     let mut stream_stats = LinkStats::new();
     let mut packet = [0u8; MAX_PACKET_LEN];
@@ -38,9 +45,11 @@ fn per_packet_path_does_not_allocate() {
             assert!(stream_stats.ingest(bytes, 2_000_000_000).is_ok());
             frames += 1;
         }
-        // UDP path.
+        // UDP path, plaintext and sealed.
         assert!(tx.send_repr(repr).is_ok());
         assert!(matches!(rx.recv(timeout), Ok(Some(a)) if a.repr == *repr));
+        assert!(stx.send_repr(repr).is_ok());
+        assert!(matches!(srx.recv(timeout), Ok(Some(a)) if a.repr == *repr));
         frames
     };
     // Warm-up (first socket calls, lazy statics).
@@ -60,4 +69,5 @@ fn per_packet_path_does_not_allocate() {
     assert_eq!(allocations, 0, "{allocations} allocations for 1000 packets");
     assert_eq!(stream_stats.received, 1200);
     assert_eq!(rx.stats().received, 1200);
+    assert_eq!(srx.secure_counts().map(|c| (c.accepted, c.dropped())), Some((1200, 0)));
 }

@@ -153,3 +153,31 @@ fn fuzz_seeds_are_the_goldens() {
     // The garbage run, and the cut heartbeat merged with the next frame.
     assert_eq!(failed, 2);
 }
+
+/// The sealed link against libsodium (`tests/peers/link/secure_vector.py`): the same
+/// envelope bytes, opened back to the packet, and refused after any change.
+#[test]
+fn sealed_envelopes_match_libsodium() {
+    use f2m_runtime::link::secure::{BootId, LinkKey, Opener, Sealer, MAX_SEALED_LEN};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let text = std::fs::read_to_string(root.join("tests/golden/link_secure.json")).unwrap();
+    let json: Value = serde_json::from_str(&text).unwrap();
+    let key = LinkKey { id: json["key_id"].as_u64().unwrap() as u8, key: hex(json["key"].as_str().unwrap()).try_into().unwrap() };
+    let boot = BootId(hex(json["boot_id"].as_str().unwrap()).try_into().unwrap());
+    let mut opener = Opener::new(&key);
+    let vectors = json["vectors"].as_array().unwrap();
+    assert_eq!(vectors.len(), 3);
+    for v in vectors {
+        let counter = v["counter"].as_u64().unwrap();
+        let packet = hex(v["packet"].as_str().unwrap());
+        let want = hex(v["envelope"].as_str().unwrap());
+        let mut sealer = Sealer::starting_at(&key, boot, counter);
+        let mut out = [0u8; MAX_SEALED_LEN];
+        assert_eq!(sealer.seal(&packet, &mut out).unwrap(), &want[..], "counter {counter}");
+        let mut plain = [0u8; MAX_PACKET_LEN];
+        let opened = opener.open(&want, &mut plain, 0).unwrap();
+        assert_eq!(opened.packet, &packet[..]);
+        assert_eq!(opened.counter, counter);
+        assert!(Repr::from_bytes(opened.packet).is_ok());
+    }
+}

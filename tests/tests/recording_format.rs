@@ -762,3 +762,25 @@ fn recording_source_counts_gaps_and_the_recorded_rate() {
         assert!((fps - 30.0).abs() < 1e-3, "{fps}");
     }
 }
+
+#[test]
+fn a_frame_declaring_a_huge_size_is_refused_before_anything_is_sized_from_it() {
+    // An MJPEG frame's declared height sizes the RGB8 buffer of `f2m recording export`
+    // and replay: 64 x 200000 would be 38 MB, 4096 x 2^20 12 GB. Refused by field.
+    let p = tmp("huge.f2mrec");
+    let mut w = Writer::create(&p, &header(), WriterOptions::default()).unwrap();
+    let l = FrameLayout { pixel_format: PixelFormat::Mjpeg, width_px: 64, height_px: 200_000, stride_bytes: 0 };
+    match w.write_frame(&NewFrame { v4l2_sequence: 0, ts_capture_ns: 0, layout: l, payload: &[0xff, 0xd8, 0xff, 0xd9], ground_truth: None }) {
+        Ok(_) => {
+            w.finish().unwrap();
+            let mut r = Reader::open(&p).unwrap();
+            let mut buf = Vec::new();
+            let e = r.read_frame(0, &mut buf).unwrap_err();
+            let text = e.to_string();
+            assert!(text.contains("height_px") && text.contains("1..=4096"), "{text}");
+            assert!(e.is_corrupt_frame(), "skippable like any corrupt frame: {text}");
+        }
+        // A writer that refuses it up front is as good.
+        Err(e) => assert!(e.to_string().contains("height"), "{e}"),
+    }
+}

@@ -46,6 +46,14 @@ enum Cmd {
     Eval(cmd::eval::Args),
     /// Compare two runs of the same input pose by pose (e.g. aarch64 vs x86), within a tolerance.
     Compare(cmd::compare::Args),
+    /// Make a pre-shared key for the sealed joints link (`--key` of fish2meshd and receive).
+    Keygen(cmd::keygen::Args),
+    /// Make an Ed25519 key pair for signing artefacts (STEM.secret, STEM.pub).
+    SignKeygen(cmd::sign::KeygenArgs),
+    /// Sign artefacts (model, tables, body blob, config): writes FILE.sig.
+    Sign(cmd::sign::SignArgs),
+    /// Verify artefacts against their FILE.sig under a trusted public key.
+    Verify(cmd::sign::VerifyArgs),
     /// Export poses for animation tools: `export bvh <replay.jsonl | recording> --out x.bvh`.
     Export(cmd::export::Args),
 }
@@ -73,6 +81,10 @@ fn main() -> ExitCode {
         Cmd::Eval(a) => cmd::eval::run(a),
         Cmd::Compare(a) => cmd::compare::run(a),
         Cmd::Export(a) => cmd::export::run(a),
+        Cmd::Keygen(a) => cmd::keygen::run(a),
+        Cmd::SignKeygen(a) => cmd::sign::keygen(a),
+        Cmd::Sign(a) => cmd::sign::sign(a),
+        Cmd::Verify(a) => cmd::sign::verify(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

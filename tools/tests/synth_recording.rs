@@ -27,12 +27,38 @@ fn tmp(name: &str) -> PathBuf {
 fn synth(out: &Path, extra: &[&str]) {
     let status = Command::new(env!("CARGO_BIN_EXE_f2m"))
         .current_dir(root())
-        .args(["synth", "--quiet", "--out"])
+        .args(["synth", "--quiet", "--force", "--out"])
         .arg(out)
         .args(extra)
         .status()
         .unwrap();
     assert!(status.success(), "f2m synth {extra:?} failed: {status}");
+}
+
+#[test]
+fn an_existing_recording_is_never_replaced_without_force_nor_cut_by_a_failure() {
+    let out = tmp("keep.f2mrec");
+    synth(&out, &["--frames", "2", "--size", "64x48"]);
+    let before = std::fs::read(&out).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_f2m"))
+        .current_dir(root())
+        .args(["synth", "--quiet", "--frames", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("already exists") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(std::fs::read(&out).unwrap(), before, "the recording was touched");
+    // A run that fails midway (a body model that does not load) leaves it intact too.
+    let o = Command::new(env!("CARGO_BIN_EXE_f2m"))
+        .current_dir(root())
+        .args(["synth", "--quiet", "--force", "--frames", "3", "--body", "no/such/body.npz", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), before, "a failed run replaced the recording");
 }
 
 #[test]

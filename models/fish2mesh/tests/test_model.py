@@ -71,6 +71,9 @@ def test_schedule_warms_up_then_holds_then_cools_down():
     assert T.lr_at(10**6, 1.0, 10) == 1.0  # no guessed end
     assert T.lr_at(150, 1.0, 10, decay_at=100, decay_steps=100) == pytest.approx(1.0 - 0.95 * 0.5)
     assert T.lr_at(10**6, 1.0, 10, decay_at=100, decay_steps=100) == pytest.approx(0.05)
+    # A run continued from grown weights warms up again from where it was.
+    assert T.lr_at(3000, 1.0, 10, warm_from=3000) == pytest.approx(0.1)
+    assert T.lr_at(3010, 1.0, 10, warm_from=3000) == 1.0
 
 
 def _write_split(root: str, name: str, n: int, seed: int, hw=(128, 128)):
@@ -110,13 +113,36 @@ def test_training_runs_checkpoints_and_resumes(tmp_path):
     assert ck["step"] == 7 and ck["images"] == 56
 
 
-def test_export_matches_onnxruntime_with_both_outputs(tmp_path):
+def test_grown_heads_compute_what_the_old_model_did():
+    # `--init --init-continue` grows a trained model by the per-joint pooling head: the new
+    # trunk columns start at zero, so the grown model's outputs are the old ones.
+    torch.manual_seed(1)
+    old = build("edge").eval()
+    with torch.no_grad():
+        for p in old.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    new = build("edge", joint_pool_dim=16).eval()
+    missing = T.load_expanding(new, old.state_dict(), "old")
+    assert missing and all(k.startswith("joint_") for k in missing)
+    x = torch.randn(2, 3, *old.cfg.input_hw)
+    e = old.epe_tensor().expand(2, -1, -1)
+    with torch.no_grad():
+        a, b = old.forward_train(x, e), new.forward_train(x, e)
+    torch.testing.assert_close(a["params"], b["params"])
+    torch.testing.assert_close(a["joints_aux"], b["joints_aux"])
+    assert b["pool_uv"].shape == (2, 24, 2)
+    with pytest.raises(SystemExit):  # a shape that is not a growth is refused by name
+        T.load_expanding(build("edge", dim=16), old.state_dict(), "old")
+
+
+@pytest.mark.parametrize("over", [{}, {"joint_pool_dim": 16}, {"stem": "conv", "joint_pool_dim": 16}])
+def test_export_matches_onnxruntime_with_both_outputs(tmp_path, over):
     onnx = pytest.importorskip("onnx")
     ort = pytest.importorskip("onnxruntime")
     from models.fish2mesh.export import export_onnx
 
     torch.manual_seed(0)
-    m = build("edge").eval()
+    m = build("edge", **over).eval()
     path = str(tmp_path / "m.onnx")
     export_onnx(m, path)
     g = onnx.load(path)

@@ -13,15 +13,19 @@
 //! delimiter and counted as an overflow. The packet inside a frame is checked by
 //! [`Repr::parse`](super::Repr::parse) (CRC), not here.
 
+use super::secure::{Sealer, MAX_SEALED_LEN};
 use super::wire::{Message, Repr, SequenceCounter, MAX_PACKET_LEN};
 
-/// The longest COBS-encoded packet (without its delimiter).
-pub const MAX_ENCODED_LEN: usize = cobs::max_encoding_length(MAX_PACKET_LEN);
+/// The longest frame payload: a sealed packet (`link::secure`); a plaintext packet is
+/// shorter.
+pub const MAX_FRAME_PAYLOAD: usize = MAX_SEALED_LEN;
+/// The longest COBS-encoded payload (without its delimiter).
+pub const MAX_ENCODED_LEN: usize = cobs::max_encoding_length(MAX_FRAME_PAYLOAD);
 /// The longest frame on the wire: the encoded packet, its delimiter, and the sync byte
 /// the writer may put before it.
 pub const MAX_FRAME_LEN: usize = MAX_ENCODED_LEN + 2;
 
-const _: () = assert!(MAX_ENCODED_LEN == MAX_PACKET_LEN + 3);
+const _: () = assert!(MAX_ENCODED_LEN == MAX_FRAME_PAYLOAD + 4);
 
 const DELIMITER: u8 = 0x00;
 
@@ -39,19 +43,25 @@ pub enum LinkError<E: core::fmt::Debug> {
     /// The message failed the value checks ([`Repr::check_values`]); nothing was written.
     #[error("link packet not sent: {0}")]
     Invalid(super::wire::DecodeError),
-    /// A raw packet longer than `MAX_PACKET_LEN`; nothing was written.
+    /// The secure envelope refused the packet; nothing was written.
+    #[error("link packet not sealed: {0}")]
+    Seal(super::secure::SealError),
+    /// A raw payload longer than `MAX_FRAME_PAYLOAD`; nothing was written.
     #[error("link packet not sent: {len} bytes, expected at most {max}")]
     TooLong { len: usize, max: usize },
 }
 
 /// Writes COBS frames to `W`, one whole frame per call.
 ///
-/// Holds one packet and one frame buffer (~1.5 KiB) and the sender's sequence counter;
-/// allocates nothing.
+/// Holds a packet, a payload and a frame buffer (~2.3 KiB) and the sender's sequence
+/// counter; allocates nothing. [`FramedWriter::with_sealer`] seals every packet
+/// (`link::secure`) before framing.
 pub struct FramedWriter<W: embedded_io::Write> {
     inner: W,
-    packet: [u8; MAX_PACKET_LEN],
+    plain: [u8; MAX_PACKET_LEN],
+    packet: [u8; MAX_FRAME_PAYLOAD],
     frame: [u8; MAX_FRAME_LEN],
+    sealer: Option<Sealer>,
     sequence: SequenceCounter,
     needs_sync: bool,
 }
@@ -66,11 +76,19 @@ impl<W: embedded_io::Write> FramedWriter<W> {
     pub fn with_sequence(inner: W, sequence: u32) -> Self {
         FramedWriter {
             inner,
-            packet: [0; MAX_PACKET_LEN],
+            plain: [0; MAX_PACKET_LEN],
+            packet: [0; MAX_FRAME_PAYLOAD],
             frame: [0; MAX_FRAME_LEN],
+            sealer: None,
             sequence: SequenceCounter::starting_at(sequence),
             needs_sync: true,
         }
+    }
+
+    /// Seals every packet from now on (`PROTOCOL.md` "Secure envelope").
+    pub fn with_sealer(mut self, sealer: Sealer) -> Self {
+        self.sealer = Some(sealer);
+        self
     }
 
     /// Stamps `message` with the next sequence number and `ts_emit_ns`, and writes it.
@@ -85,16 +103,27 @@ impl<W: embedded_io::Write> FramedWriter<W> {
     /// Writes `repr` as one frame (its sequence number as given; the counter is untouched).
     pub fn send_repr(&mut self, repr: &Repr) -> Result<(), LinkError<W::Error>> {
         repr.check_values().map_err(LinkError::Invalid)?;
-        let len = repr.write_to(&mut self.packet).len();
+        let len = match &mut self.sealer {
+            None => {
+                let plain = repr.write_to(&mut self.plain);
+                let n = plain.len();
+                self.packet[..n].copy_from_slice(plain);
+                n
+            }
+            Some(sealer) => {
+                let plain = repr.write_to(&mut self.plain);
+                sealer.seal(plain, &mut self.packet).map_err(LinkError::Seal)?.len()
+            }
+        };
         self.write_encoded(len)
     }
 
-    /// Writes raw packet bytes as one frame (for tests and relays; not checked).
+    /// Writes raw payload bytes as one frame (for tests and relays; not checked, not sealed).
     pub fn write_frame(&mut self, packet: &[u8]) -> Result<(), LinkError<W::Error>> {
         let Some(dst) = self.packet.get_mut(..packet.len()) else {
             return Err(LinkError::TooLong {
                 len: packet.len(),
-                max: MAX_PACKET_LEN,
+                max: MAX_FRAME_PAYLOAD,
             });
         };
         dst.copy_from_slice(packet);
@@ -129,11 +158,11 @@ impl<W: embedded_io::Write> FramedWriter<W> {
         if let Some(sync) = head.first_mut() {
             *sync = DELIMITER;
         }
-        // `body` holds MAX_ENCODED_LEN + 1 bytes and `len <= MAX_PACKET_LEN`, so the
+        // `body` holds MAX_ENCODED_LEN + 1 bytes and `len <= MAX_FRAME_PAYLOAD`, so the
         // encoding and its delimiter always fit; the error arm is unreachable.
         let encoded = cobs::try_encode(source, body).map_err(|_| LinkError::TooLong {
             len,
-            max: MAX_PACKET_LEN,
+            max: MAX_FRAME_PAYLOAD,
         })?;
         if let Some(delimiter) = body.get_mut(encoded) {
             *delimiter = DELIMITER;
@@ -413,7 +442,7 @@ mod tests {
         ));
         assert_eq!(writer.next_sequence(), 1);
         assert!(matches!(
-            writer.write_frame(&[1; MAX_PACKET_LEN + 1]),
+            writer.write_frame(&[1; MAX_FRAME_PAYLOAD + 1]),
             Err(LinkError::TooLong { .. })
         ));
     }

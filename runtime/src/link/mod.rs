@@ -10,6 +10,9 @@
 //! - [`framing`]: COBS framing with a `0x00` delimiter for byte links (UART, a qemu
 //!   serial port): [`FramedWriter`] over any `embedded_io::Write` and the streaming
 //!   [`FrameDecoder`]. `no_std`.
+//! - [`secure`]: the secure envelope: XChaCha20-Poly1305 under a pre-shared key, a
+//!   per-boot nonce, a replay window and boot ordering on the receiver, every drop counted
+//!   by reason. `no_std`.
 //! - [`stats`]: [`LinkStats`], the receiver's book-keeping (gaps, reordering, duplicates,
 //!   corrupt packets, latency) from sequence numbers and timestamps. `no_std`.
 //! - `udp` (`std`): one packet per datagram, [`UdpLink`] (never blocks) and
@@ -27,6 +30,7 @@
 
 pub mod avatar;
 pub mod framing;
+pub mod secure;
 pub mod stats;
 pub mod wire;
 
@@ -50,3 +54,4 @@ pub use wire::{
 
 #[cfg(feature = "std")]
 pub use udp::{UdpLink, UdpOpenError, UdpReceiver, UdpRecvError, UdpSendError};
+pub use secure::{BootId, DropCounts, LinkKey, Opener, Rejected, Sealer, MAX_SEALED_LEN, SECURE_OVERHEAD};

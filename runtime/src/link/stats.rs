@@ -173,6 +173,16 @@ impl LinkStats {
         })
     }
 
+    /// The sender restarted, as an authenticated new boot says (`link::secure`): its
+    /// sequence numbers start over, so the window starts over (and a restart is counted
+    /// if one was running). Nothing is inferred from the numbers themselves.
+    pub fn new_session(&mut self) {
+        if self.window.started {
+            self.restarts += 1;
+        }
+        self.window = SeqWindow::new();
+    }
+
     /// Counts a frame that was dropped before it could be parsed (COBS error, overflow).
     pub fn record_corrupt(&mut self) {
         self.corrupt += 1;

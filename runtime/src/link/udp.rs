@@ -15,6 +15,7 @@ use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::Duration;
 
 use super::clock::monotonic_now_ns;
+use super::secure::{Opener, Rejected, SealError, Sealer, MAX_SEALED_LEN};
 use super::stats::{Accepted, LinkStats};
 use super::wire::{DecodeError, Message, Repr, SequenceCounter, MAX_PACKET_LEN};
 
@@ -53,6 +54,8 @@ pub enum UdpSendError {
     },
     #[error("udp link: packet {sequence} not sent: {source}")]
     Invalid { sequence: u32, source: DecodeError },
+    #[error("udp link: packet {sequence} not sealed: {source}")]
+    Seal { sequence: u32, source: SealError },
 }
 
 /// Why a receive failed.
@@ -71,6 +74,14 @@ pub enum UdpRecvError {
         from: SocketAddr,
         len: usize,
         source: DecodeError,
+    },
+    /// Refused by the secure envelope (counted in [`UdpReceiver::secure_counts`]).
+    #[error("udp receiver on {local}: datagram of {len} bytes from {from} dropped: {reason}")]
+    Rejected {
+        local: SocketAddr,
+        from: SocketAddr,
+        len: usize,
+        reason: Rejected,
     },
 }
 
@@ -102,6 +113,8 @@ pub struct UdpLink {
     socket: UdpSocket,
     peer: SocketAddr,
     buf: [u8; MAX_PACKET_LEN],
+    sealed: [u8; MAX_SEALED_LEN],
+    sealer: Option<Sealer>,
     sequence: SequenceCounter,
     stats: UdpSendStats,
 }
@@ -127,9 +140,22 @@ impl UdpLink {
             socket,
             peer,
             buf: [0; MAX_PACKET_LEN],
+            sealed: [0; MAX_SEALED_LEN],
+            sealer: None,
             sequence: SequenceCounter::default(),
             stats: UdpSendStats::default(),
         })
+    }
+
+    /// Seals every packet from now on (`link::secure`, `PROTOCOL.md` "Secure envelope").
+    pub fn with_sealer(mut self, sealer: Sealer) -> UdpLink {
+        self.sealer = Some(sealer);
+        self
+    }
+
+    /// Whether packets leave sealed.
+    pub fn is_sealed(&self) -> bool {
+        self.sealer.is_some()
     }
 
     /// Stamps `message` with the next sequence number and sends it; returns the number
@@ -148,7 +174,17 @@ impl UdpLink {
             return Err(UdpSendError::Invalid { sequence, source });
         }
         let len = repr.write_to(&mut self.buf).len();
-        let datagram = self.buf.get(..len).unwrap_or(&[]);
+        let packet = self.buf.get(..len).unwrap_or(&[]);
+        let datagram = match &mut self.sealer {
+            None => packet,
+            Some(sealer) => match sealer.seal(packet, &mut self.sealed) {
+                Ok(sealed) => sealed,
+                Err(source) => {
+                    self.stats.dropped += 1;
+                    return Err(UdpSendError::Seal { sequence, source });
+                }
+            },
+        };
         let result = send_datagram(&self.socket, self.peer, sequence, datagram);
         match result {
             Ok(()) => self.stats.sent += 1,
@@ -204,8 +240,10 @@ fn send_datagram(
 pub struct UdpReceiver {
     socket: UdpSocket,
     local: SocketAddr,
-    /// One byte more than any packet, so an oversized datagram is seen as such.
-    buf: [u8; MAX_PACKET_LEN + 1],
+    /// One byte more than any sealed packet, so an oversized datagram is seen as such.
+    buf: [u8; MAX_SEALED_LEN + 1],
+    opened: [u8; MAX_PACKET_LEN],
+    opener: Option<Opener>,
     timeout: Option<Duration>,
     stats: LinkStats,
 }
@@ -221,10 +259,24 @@ impl UdpReceiver {
         Ok(UdpReceiver {
             socket,
             local,
-            buf: [0; MAX_PACKET_LEN + 1],
+            buf: [0; MAX_SEALED_LEN + 1],
+            opened: [0; MAX_PACKET_LEN],
+            opener: None,
             timeout: None,
             stats: LinkStats::new(),
         })
+    }
+
+    /// Accepts sealed packets only (`link::secure`): plaintext, forged, replayed and
+    /// stale-boot datagrams are dropped and counted by reason.
+    pub fn with_opener(mut self, opener: Opener) -> UdpReceiver {
+        self.opener = Some(opener);
+        self
+    }
+
+    /// The secure envelope's counts by reason (`None` on a plaintext receiver).
+    pub fn secure_counts(&self) -> Option<&super::secure::DropCounts> {
+        self.opener.as_ref().map(|o| o.counts())
     }
 
     pub fn local_addr(&self) -> SocketAddr {
@@ -245,7 +297,10 @@ impl UdpReceiver {
                 })?;
             self.timeout = timeout;
         }
-        let (len, from) = match self.socket.recv_from(&mut self.buf) {
+        // One byte more than the largest packet this receiver takes, so an oversized
+        // datagram is seen as such (a plaintext receiver: 753 bytes, PROTOCOL.md "UDP").
+        let limit = if self.opener.is_some() { MAX_SEALED_LEN + 1 } else { MAX_PACKET_LEN + 1 };
+        let (len, from) = match self.socket.recv_from(&mut self.buf[..limit]) {
             Ok(got) => got,
             Err(e)
                 if matches!(
@@ -263,7 +318,27 @@ impl UdpReceiver {
             }
         };
         let now_ns = monotonic_now_ns();
-        let datagram = self.buf.get(..len).unwrap_or(&[]);
+        let mut datagram = self.buf.get(..len).unwrap_or(&[]);
+        if let Some(opener) = &mut self.opener {
+            match opener.open(datagram, &mut self.opened, now_ns) {
+                Ok(opened) => {
+                    if opened.new_boot {
+                        // An authenticated new boot: the sender restarted, its sequence
+                        // numbers start over (not guessed from the numbers themselves).
+                        self.stats.new_session();
+                    }
+                    datagram = opened.packet;
+                }
+                Err(reason) => {
+                    return Err(UdpRecvError::Rejected {
+                        local: self.local,
+                        from,
+                        len,
+                        reason,
+                    })
+                }
+            }
+        }
         match self.stats.ingest(datagram, now_ns) {
             Ok(accepted) => Ok(Some(accepted)),
             Err(source) => Err(UdpRecvError::Decode {

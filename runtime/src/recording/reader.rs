@@ -685,6 +685,17 @@ impl<R: Read + Seek> Reader<R> {
                 format!("{:?}", String::from_utf8_lossy(&b)),
             ));
         };
+        for (field, v) in [("width_px", h.width_px), ("height_px", h.height_px)] {
+            if v == 0 || v > wire::MAX_FRAME_SIDE_PX {
+                return Err(self.ferr_field(
+                    index,
+                    offset,
+                    field,
+                    format!("1..={} pixels", wire::MAX_FRAME_SIDE_PX),
+                    v,
+                ));
+            }
+        }
         let layout = FrameLayout {
             pixel_format,
             width_px: h.width_px,

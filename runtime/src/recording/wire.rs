@@ -30,6 +30,9 @@ pub const MAX_HEADER_TEXT_LEN: u32 = 1 << 20;
 pub const MAX_PAYLOAD_LEN: u32 = 256 << 20;
 /// Largest ground-truth block (bytes).
 pub const MAX_GT_LEN: u32 = 64 << 10;
+/// The widest and tallest frame a recording may declare (a frame's RGB8 buffer is sized
+/// from its declared layout before anything is decoded: 4096 x 4096 is 48 MiB).
+pub const MAX_FRAME_SIDE_PX: u32 = 4096;
 
 /// File header: fixed part before the two texts.
 pub mod header {

@@ -696,6 +696,26 @@ mod tests {
     }
 
     #[test]
+    fn a_size_bomb_is_refused_from_its_header() {
+        // 208 bytes on disk declaring a 2^31 x 3 f64 `v_template` (48 GiB).
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/size_bomb.npz");
+        let t0 = std::time::Instant::now();
+        let msg = BodyModel::load(&p).err().map(|e| format!("{e:#}")).unwrap_or_default();
+        let chain = {
+            let e = BodyModel::load(&p).err().unwrap();
+            let mut s = e.to_string();
+            let mut src = std::error::Error::source(&e);
+            while let Some(x) = src {
+                s.push_str(&format!(": {x}"));
+                src = x.source();
+            }
+            s
+        };
+        assert!(chain.contains("v_template") && chain.contains("at most"), "{msg} / {chain}");
+        assert!(t0.elapsed() < std::time::Duration::from_secs(2), "refused quickly");
+    }
+
+    #[test]
     fn load_errors_name_file_key_and_expectation() {
         let mut s = synth(20, false);
         s.arrays.retain(|a| a.0 != "weights");

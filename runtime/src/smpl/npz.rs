@@ -15,6 +15,18 @@ use npyz::{DType, Order, TypeChar};
 /// Why an array could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum NpzError {
+    /// The member declares more elements than any body-model array has.
+    #[error("{}: key `{key}` declares shape {shape:?} ({elements} elements), expected at most {max} (refused before reading)", path.display(), max = MAX_ARRAY_ELEMENTS)]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        key: String,
+        /// The declared shape.
+        shape: Vec<usize>,
+        /// Its element count (saturated).
+        elements: usize,
+    },
     /// The file could not be opened or is not a zip archive.
     #[error("{}: cannot open as .npz", path.display())]
     Open {
@@ -114,6 +126,7 @@ impl Npz {
             Ok(None) => return Ok(None),
             Err(source) => return Err(NpzError::Read { path: path.to_path_buf(), key: key.to_owned(), source }),
         };
+        check_size(path, key, &file)?;
         let (shape, order) = (shape_of(&file), file.order());
         let ts = plain_type(path, key, &file.dtype(), EXPECTED)?;
         let data = match (ts.type_char(), ts.size_field()) {
@@ -139,6 +152,7 @@ impl Npz {
             Ok(None) => return Ok(None),
             Err(source) => return Err(NpzError::Read { path: path.to_path_buf(), key: key.to_owned(), source }),
         };
+        check_size(path, key, &file)?;
         let (shape, order) = (shape_of(&file), file.order());
         let ts = plain_type(path, key, &file.dtype(), EXPECTED)?;
         let data = match (ts.type_char(), ts.size_field()) {
@@ -172,6 +186,21 @@ impl Npz {
     fn missing(&self, key: &str) -> NpzError {
         NpzError::MissingKey { path: self.path.clone(), key: key.to_owned() }
     }
+}
+
+/// The most elements one array may declare: twice SMPL's largest (`posedirs`, 6890 x 3 x
+/// 207 = 4.3 M). A header is read before any data, so a file that declares more (a
+/// compressed zip of zeros can declare gigabytes in kilobytes) is refused in bounded
+/// memory and time.
+pub const MAX_ARRAY_ELEMENTS: usize = 8 << 20;
+
+fn check_size<R: std::io::Read>(path: &Path, key: &str, file: &npyz::NpyFile<R>) -> Result<(), NpzError> {
+    let shape = shape_of(file);
+    let elements = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).unwrap_or(usize::MAX);
+    if elements > MAX_ARRAY_ELEMENTS {
+        return Err(NpzError::TooLarge { path: path.to_path_buf(), key: key.to_owned(), shape, elements });
+    }
+    Ok(())
 }
 
 fn shape_of<R: std::io::Read>(file: &npyz::NpyFile<R>) -> Vec<usize> {

@@ -12,3 +12,5 @@ pub mod profile;
 pub mod eval;
 pub mod compare;
 pub mod export;
+pub mod keygen;
+pub mod sign;

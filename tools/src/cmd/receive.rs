@@ -18,9 +18,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::ArgGroup;
 use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::link::secure::keyfile;
 use f2m_runtime::link::{
-    Accepted, Arrival, FrameDecoder, LinkStats, Message, Pose, TrackingState, UdpReceiver,
-    UdpRecvError,
+    Accepted, Arrival, DropCounts, FrameDecoder, LinkStats, Message, Opener, Pose, TrackingState,
+    UdpReceiver, UdpRecvError,
 };
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -50,6 +51,12 @@ pub struct Args {
     /// Seconds between progress lines on stderr (0: none).
     #[arg(long, value_name = "S", default_value_t = 1.0)]
     every: f64,
+    /// Accept only packets sealed with this pre-shared link key (`f2m keygen`; the file
+    /// must be owner-only, mode 0600). Plaintext, forged, replayed and stale-boot packets
+    /// are dropped and counted by reason. Without it the receiver takes plaintext and
+    /// warns: anyone on the network can forge poses.
+    #[arg(long, value_name = "FILE")]
+    key: Option<PathBuf>,
 }
 
 /// One line of `--out`.
@@ -84,6 +91,7 @@ struct Report {
     heartbeats: u64,
     statuses: u64,
     corrupt_logged: u64,
+    rejected_logged: u64,
     started: Instant,
     last_progress: (Instant, u64),
 }
@@ -130,6 +138,7 @@ impl Report {
             heartbeats: 0,
             statuses: 0,
             corrupt_logged: 0,
+            rejected_logged: 0,
             started: now,
             last_progress: (now, 0),
         })
@@ -195,6 +204,16 @@ impl Report {
             .with_context(|| format!("writing {}", path.display()))?;
         out.write_all(b"\n")
             .with_context(|| format!("writing {}", path.display()))
+    }
+
+    fn on_rejected(&mut self, what: impl Display) {
+        self.rejected_logged += 1;
+        if self.rejected_logged <= CORRUPT_LOGGED {
+            eprintln!("dropped: {what}");
+        }
+        if self.rejected_logged == CORRUPT_LOGGED {
+            eprintln!("dropped: further refused packets are only counted (summary: by reason)");
+        }
     }
 
     fn on_corrupt(&mut self, what: impl Display) {
@@ -278,6 +297,24 @@ impl Report {
     }
 }
 
+/// The secure envelope's summary line.
+fn print_secure(c: &DropCounts) {
+    println!(
+        "sealed: accepted {}, sender boots {}; dropped {}: plaintext {}, malformed {}, unknown key {}, forged {}, replayed {}, too old {}, retired boot {}, stale boot {}",
+        c.accepted,
+        c.boots,
+        c.dropped(),
+        c.plaintext,
+        c.malformed,
+        c.unknown_key,
+        c.forged,
+        c.replayed,
+        c.too_old,
+        c.retired_boot,
+        c.stale_boot
+    );
+}
+
 /// Set by SIGINT / SIGTERM: stop listening, report, flush.
 static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
@@ -313,7 +350,16 @@ pub fn run(a: Args) -> Result<()> {
 fn run_udp(addr: &str, a: &Args) -> Result<()> {
     let mut rx = UdpReceiver::bind(addr)?;
     let local = rx.local_addr();
-    eprintln!("listening on udp {local}");
+    match &a.key {
+        Some(path) => {
+            let key = keyfile::load(path)?;
+            rx = rx.with_opener(Opener::new(&key));
+            eprintln!("listening on udp {local} (sealed, key id {})", key.id);
+        }
+        None => eprintln!(
+            "listening on udp {local}\nwarning: PLAINTEXT link: anyone who can reach this port can forge poses (pass --key)"
+        ),
+    }
     let mut report = Report::new(format!("udp {local}"), a.out.as_ref())?;
     let deadline = a
         .timeout
@@ -342,6 +388,7 @@ fn run_udp(addr: &str, a: &Args) -> Result<()> {
             Ok(Some(accepted)) => report.on_accepted(&accepted)?,
             Ok(None) => {}
             Err(e @ UdpRecvError::Decode { .. }) => report.on_corrupt(e),
+            Err(e @ UdpRecvError::Rejected { .. }) => report.on_rejected(e),
             // A signal interrupts the wait (EINTR): stop as asked.
             Err(_) if stop_requested() => break,
             Err(e) => return Err(e.into()),
@@ -349,6 +396,9 @@ fn run_udp(addr: &str, a: &Args) -> Result<()> {
     }
     let stats = rx.stats().clone();
     report.summary(&stats, true)?;
+    if let Some(c) = rx.secure_counts() {
+        print_secure(c);
+    }
     if stats.received == 0 {
         let within = a
             .timeout
@@ -363,6 +413,14 @@ fn run_file(path: &PathBuf, a: &Args) -> Result<()> {
     let mut report = Report::new(format!("serial file {}", path.display()), a.out.as_ref())?;
     let mut stats = LinkStats::new();
     let mut decoder = FrameDecoder::new();
+    let mut opener = match &a.key {
+        Some(key) => Some(Opener::new(&keyfile::load(key)?)),
+        None => {
+            eprintln!("warning: PLAINTEXT link capture: frames are not authenticated (pass --key)");
+            None
+        }
+    };
+    let mut opened = [0u8; f2m_runtime::link::MAX_PACKET_LEN];
     let mut chunk = vec![0u8; 64 * 1024];
     let mut read_total = 0u64;
     'read: loop {
@@ -378,8 +436,24 @@ fn run_file(path: &PathBuf, a: &Args) -> Result<()> {
         while let Some(frame) = decoder.next_frame(&mut input) {
             // Offset in the file of this frame's delimiter.
             let offset = (read_before + (n - input.len()) as u64).saturating_sub(1);
+            let now_ns = monotonic_now_ns();
+            let frame = match (frame, &mut opener) {
+                (Ok(bytes), Some(o)) => match o.open(bytes, &mut opened, now_ns) {
+                    Ok(p) => {
+                        if p.new_boot {
+                            stats.new_session();
+                        }
+                        Ok(p.packet)
+                    }
+                    Err(e) => {
+                        report.on_rejected(format_args!("{}: frame ending at byte {offset}: {e}", path.display()));
+                        continue;
+                    }
+                },
+                (f, _) => f,
+            };
             match frame {
-                Ok(bytes) => match stats.ingest(bytes, monotonic_now_ns()) {
+                Ok(bytes) => match stats.ingest(bytes, now_ns) {
                     Ok(accepted) => report.on_accepted(&accepted)?,
                     Err(e) => report.on_corrupt(format_args!(
                         "{}: frame ending at byte {offset}: {e}",
@@ -409,6 +483,9 @@ fn run_file(path: &PathBuf, a: &Args) -> Result<()> {
     // A capture replayed from a file: its timestamps are from another time (and often
     // another host's clock), so only the sender-side latency is reported.
     report.summary(&stats, false)?;
+    if let Some(o) = &opener {
+        print_secure(o.counts());
+    }
     if stats.received == 0 {
         bail!(
             "no valid packet in {} ({} bytes, {} corrupt frames), expected COBS frames ending in 0x00 (PROTOCOL.md)",

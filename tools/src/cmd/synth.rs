@@ -36,6 +36,10 @@ pub struct Args {
     /// The recording to write (`.f2mrec`); optional when `--train-tensors` is given.
     #[arg(long, required_unless_present = "train_tensors")]
     pub out: Option<PathBuf>,
+    /// Replace an existing `--out` (it is written to a temporary file and renamed over
+    /// the old one only when complete, so a killed run leaves the old recording intact).
+    #[arg(long)]
+    pub force: bool,
     /// Also (or instead) write the model's training tensors to this directory:
     /// `images.npy`, `labels.npz`, `meta.json` as `models/fish2mesh/data.py` writes them,
     /// each frame remapped to the equirect input by the runtime's remap.
@@ -343,6 +347,13 @@ fn lens_json(calib: &Calibration) -> anyhow::Result<serde_json::Value> {
     }))
 }
 
+/// Where a recording is written until it is complete.
+fn partial_path(out: &std::path::Path) -> PathBuf {
+    let mut s = out.as_os_str().to_owned();
+    s.push(".partial");
+    PathBuf::from(s)
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     if a.frames == 0 {
         bail!("--frames: expected at least 1 frame");
@@ -439,9 +450,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                         .unwrap_or_default(),
                 )
                 .with_meta("body_vertices", body.num_vertices().to_string());
+            if out.exists() && !a.force {
+                anyhow::bail!("{}: already exists; pass --force to replace it (it is replaced only once the new recording is complete)", out.display());
+            }
             Some(
                 Writer::create(
-                    out,
+                    partial_path(out),
                     &header,
                     WriterOptions {
                         sync: SyncPolicy::OnClose,
@@ -484,6 +498,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             if let Some(t) = tensors.as_mut() {
                 t.push(gen.payload(), gen.ground_truth())
                     .with_context(|| format!("training tensors, frame {global}"))?;
+                if let Some(i) = Activity::ALL.iter().position(|x| *x == info.activity) {
+                    t.writer.set_activity(i as u8);
+                }
             }
             if let Some(sheet) = sheet.as_mut() {
                 sheet.offer(global, gen.rgb8(), gen.ground_truth());
@@ -494,11 +511,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let render_s = start.elapsed().as_secs_f64();
     let fps_render = f64::from(global) / render_s.max(1e-9);
     let report = match (writer, &a.out) {
-        (Some(wr), Some(out)) => Some((
-            wr.finish()
-                .with_context(|| format!("finishing {}", out.display()))?,
-            out,
-        )),
+        (Some(wr), Some(out)) => {
+            let r = wr.finish().with_context(|| format!("finishing {}", out.display()))?;
+            std::fs::rename(partial_path(out), out)
+                .with_context(|| format!("renaming {} to {}", partial_path(out).display(), out.display()))?;
+            Some((r, out))
+        }
         _ => None,
     };
     if let Some(t) = tensors {
@@ -516,6 +534,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "calibration_fingerprint": format!("{:#018x}", calib.fingerprint()),
             "remap": t.remap_what,
             "style": a.style.name(),
+            "activities": Activity::ALL.iter().map(|x| x.name()).collect::<Vec<_>>(),
             "seed": a.seed,
             "fps": a.fps,
             "format": a.format.name(),

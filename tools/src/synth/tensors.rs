@@ -243,6 +243,7 @@ pub struct TensorWriter {
     in_image: Vec<i64>,
     visible: Vec<i64>,
     subject_id: Vec<i64>,
+    activity: Vec<i64>,
 }
 
 impl TensorWriter {
@@ -283,6 +284,7 @@ impl TensorWriter {
             in_image: Vec::with_capacity(frames),
             visible: Vec::with_capacity(frames),
             subject_id: Vec::with_capacity(frames),
+            activity: Vec::with_capacity(frames),
         })
     }
 
@@ -323,6 +325,14 @@ impl TensorWriter {
         Ok(())
     }
 
+    /// The activity code (an index into `meta.json`'s `activities`) of the frame last
+    /// pushed; `labels.npz` gets an `activity` array when every frame has one.
+    pub fn set_activity(&mut self, code: u8) {
+        if self.activity.len() + 1 == self.n {
+            self.activity.push(i64::from(code));
+        }
+    }
+
     /// Close `images.npy`, write `labels.npz` and `meta.json` (each renamed into place);
     /// returns the directory.
     pub fn finish(self, meta: &serde_json::Value) -> Result<PathBuf, TensorError> {
@@ -357,10 +367,10 @@ impl TensorWriter {
             Column::I64(self.visible),
             Column::I64(self.subject_id),
         );
+        let act = Column::I64(self.activity);
+        let has_activity = matches!(&act, Column::I64(a) if a.len() == n);
         let labels_tmp = self.dir.join(".labels.npz.tmp");
-        write_npz(
-            &labels_tmp,
-            &[
+        let mut arrays: Vec<(&'static str, Vec<usize>, &Column)> = vec![
                 ("rotmats", vec![n, 24, 3, 3], &rot),
                 ("betas", vec![n, 10], &betas),
                 ("cam_t_m", vec![n, 3], &cam_t),
@@ -371,8 +381,11 @@ impl TensorWriter {
                 ("subject_id", vec![n], &sid),
                 ("lens", vec![n, 8], &lens),
                 ("fisheye_wh", vec![n, 2], &wh),
-            ],
-        )?;
+        ];
+        if has_activity {
+            arrays.push(("activity", vec![n], &act));
+        }
+        write_npz(&labels_tmp, &arrays)?;
         let labels = self.dir.join("labels.npz");
         std::fs::rename(&labels_tmp, &labels).map_err(io(&labels))?;
         let text = serde_json::to_vec_pretty(meta)?;

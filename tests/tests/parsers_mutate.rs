@@ -1,0 +1,141 @@
+//! Every parser of outside bytes under a deterministic mutation run on the stable
+//! toolchain: the bodies of the cargo-fuzz targets (`f2m_runtime::fuzzing`, run
+//! coverage-guided with `cargo +nightly fuzz run <target>`) fed committed seeds and
+//! thousands of mutations of them (bit flips, byte overwrites with boundary values,
+//! truncation, duplication, length fields bumped). Nothing may panic; each target's
+//! execution count is printed (the CI log shows it).
+
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn read(p: &str) -> Vec<u8> {
+    std::fs::read(root().join(p)).unwrap_or_else(|e| panic!("{p}: {e}"))
+}
+
+/// xorshift64*.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+fn mutate(seed: &[u8], rng: &mut Rng) -> Vec<u8> {
+    let mut b = seed.to_vec();
+    for _ in 0..1 + rng.below(4) {
+        let len = b.len().max(1);
+        match rng.below(7) {
+            0 => {
+                let i = rng.below(len);
+                if let Some(x) = b.get_mut(i) {
+                    *x ^= 1 << rng.below(8);
+                }
+            }
+            1 => {
+                let i = rng.below(len);
+                let v = [0x00, 0xff, 0x7f, 0x80, 0x01][rng.below(5)];
+                if let Some(x) = b.get_mut(i) {
+                    *x = v;
+                }
+            }
+            2 => b.truncate(rng.below(len)),
+            3 => {
+                let i = rng.below(len);
+                let j = (i + 1 + rng.below(64)).min(b.len());
+                let chunk = b.get(i..j).unwrap_or(&[]).to_vec();
+                b.splice(i.min(b.len())..i.min(b.len()), chunk);
+            }
+            4 => {
+                // A little-endian u32 "length" somewhere set huge.
+                let i = rng.below(len);
+                let v = [u32::MAX, 0x7fff_ffff, 1 << 31, 0x1000_0000][rng.below(4)];
+                for (k, byte) in v.to_le_bytes().iter().enumerate() {
+                    if let Some(x) = b.get_mut(i + k) {
+                        *x = *byte;
+                    }
+                }
+            }
+            5 => {
+                let n = rng.below(16);
+                for _ in 0..n {
+                    b.push(rng.next() as u8);
+                }
+            }
+            _ => {
+                // Text seeds: replace a digit run with a huge or odd number.
+                let i = rng.below(len);
+                let word = ["99999999999", "-1", "nan", "inf", "1e308", "0", "\u{0}"][rng.below(7)];
+                let at = i.min(b.len());
+                b.splice(at..at, word.bytes());
+            }
+        }
+    }
+    b
+}
+
+fn run(name: &str, seeds: &[Vec<u8>], n: usize, body: fn(&[u8])) {
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ name.len() as u64);
+    let t0 = std::time::Instant::now();
+    let mut execs = 0usize;
+    for s in seeds {
+        body(s);
+        execs += 1;
+    }
+    for i in 0..n {
+        let s = &seeds[i % seeds.len()];
+        let m = mutate(s, &mut rng);
+        body(&m);
+        execs += 1;
+    }
+    eprintln!("fuzz {name}: {execs} executions in {:.2} s, no crash", t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn secure_envelope_and_key_file() {
+    let json: serde_json::Value = serde_json::from_str(&String::from_utf8(read("tests/golden/link_secure.json")).unwrap()).unwrap();
+    let hex = |s: &str| (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect::<Vec<u8>>();
+    let mut seeds: Vec<Vec<u8>> = json["vectors"].as_array().unwrap().iter().map(|v| hex(v["envelope"].as_str().unwrap())).collect();
+    seeds.push(b"f2m-link-key v1\nid = 3\nkey = 4242424242424242424242424242424242424242424242424242424242424242\n".to_vec());
+    run("secure_open", &seeds, 20_000, f2m_runtime::fuzzing::secure_open);
+}
+
+#[test]
+fn tables() {
+    let seeds = vec![read("tests/fixtures/tables_tiny/remap.f2mt"), read("tests/fixtures/tables_tiny/epe.f2mt"), read("models/edge/tables/epe_index.f2mt")];
+    run("table", &seeds, 3_000, f2m_runtime::fuzzing::table);
+}
+
+#[test]
+fn calibrations() {
+    let seeds: Vec<Vec<u8>> = ["calib/default.toml", "calib/headset_ocam.toml", "calib/headset_opencv.toml", "calib/kannala_brandt_example.toml", "calib/opencv_fisheye_example.yaml", "calib/ocam_example_calib_results.txt"]
+        .iter()
+        .map(|p| read(p))
+        .collect();
+    run("calibration", &seeds, 20_000, f2m_runtime::fuzzing::calibration);
+}
+
+#[test]
+fn decoder_blob() {
+    run("decoder_blob", &[read("models/body/open_body.f2mj")], 20_000, f2m_runtime::fuzzing::decoder_blob);
+}
+
+#[test]
+fn packets() {
+    let seeds: Vec<Vec<u8>> = std::fs::read_dir(root().join("fuzz/corpus/link_decode"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("seed-"))
+        .map(|e| std::fs::read(e.path()).unwrap())
+        .collect();
+    assert!(!seeds.is_empty());
+    run("packet", &seeds, 20_000, f2m_runtime::fuzzing::packet);
+}
