@@ -9,7 +9,7 @@ NPROC=${NPROC:-$(nproc)}
 DATA=${DATA:-models/fish2mesh/runs/data}
 export OMP_NUM_THREADS=1
 exec "$PY" -m torch.distributed.run --standalone --nproc-per-node "$NPROC" -m models.fish2mesh.train \
-    --variant edge --override '{"drop_path": 0.0}' --data "$DATA" \
+    --variant edge --override '{"drop_path": 0.0, "joint_pool_dim": 16}' --data "$DATA" \
     --train-splits "${TRAIN_SPLITS:-train_*}" --reload-every 500 ${POOL:+--pool-shards $POOL} \
     --val-split "${VAL_SPLIT:-val}" --out models/fish2mesh/state/edge --batch 32 --lr 1e-3 --warmup 300 \
     --val-every 500 --ckpt-every 100 --max-minutes "${MINUTES:-60}" --plot docs/model_loss_edge.png "$@"

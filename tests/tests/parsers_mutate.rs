@@ -105,13 +105,13 @@ fn secure_envelope_and_key_file() {
     let hex = |s: &str| (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap()).collect::<Vec<u8>>();
     let mut seeds: Vec<Vec<u8>> = json["vectors"].as_array().unwrap().iter().map(|v| hex(v["envelope"].as_str().unwrap())).collect();
     seeds.push(b"f2m-link-key v1\nid = 3\nkey = 4242424242424242424242424242424242424242424242424242424242424242\n".to_vec());
-    run("secure_open", &seeds, 20_000, f2m_runtime::fuzzing::secure_open);
+    run("secure_open", &seeds, 200_000, f2m_runtime::fuzzing::secure_open);
 }
 
 #[test]
 fn tables() {
     let seeds = vec![read("tests/fixtures/tables_tiny/remap.f2mt"), read("tests/fixtures/tables_tiny/epe.f2mt"), read("models/edge/tables/epe_index.f2mt")];
-    run("table", &seeds, 3_000, f2m_runtime::fuzzing::table);
+    run("table", &seeds, 30_000, f2m_runtime::fuzzing::table);
 }
 
 #[test]
@@ -120,12 +120,12 @@ fn calibrations() {
         .iter()
         .map(|p| read(p))
         .collect();
-    run("calibration", &seeds, 20_000, f2m_runtime::fuzzing::calibration);
+    run("calibration", &seeds, 200_000, f2m_runtime::fuzzing::calibration);
 }
 
 #[test]
 fn decoder_blob() {
-    run("decoder_blob", &[read("models/body/open_body.f2mj")], 20_000, f2m_runtime::fuzzing::decoder_blob);
+    run("decoder_blob", &[read("models/body/open_body.f2mj")], 200_000, f2m_runtime::fuzzing::decoder_blob);
 }
 
 #[test]
@@ -137,5 +137,5 @@ fn packets() {
         .map(|e| std::fs::read(e.path()).unwrap())
         .collect();
     assert!(!seeds.is_empty());
-    run("packet", &seeds, 20_000, f2m_runtime::fuzzing::packet);
+    run("packet", &seeds, 200_000, f2m_runtime::fuzzing::packet);
 }

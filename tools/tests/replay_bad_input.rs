@@ -61,3 +61,33 @@ fn tables_for_another_lens_are_refused() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("remap.f2mt") && stderr.contains("calibration"), "{stderr}");
 }
+
+#[test]
+fn non_finite_ground_truth_is_named_and_left_out_of_the_accuracy() {
+    use f2m_runtime::recording::{Header, NewFrame, Reader, Writer, WriterOptions};
+    let dir = std::env::temp_dir().join(format!("f2m_replay_nan_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rec = dir.join("nan_gt.f2mrec");
+    let mut r = Reader::open(root().join(REC)).unwrap();
+    let mut w = Writer::create(&rec, &Header::new(r.calibration_toml().to_string()), WriterOptions::default()).unwrap();
+    let mut buf = Vec::new();
+    for i in 0..r.frame_count() {
+        let f = r.read_frame(i, &mut buf).unwrap();
+        let mut gt = f.ground_truth.expect("the fixture has ground truth");
+        if i == 1 {
+            gt.joints_in_cam_m[3][0] = f32::NAN;
+        }
+        let meta = f.meta;
+        let payload = f.payload.to_vec();
+        w.write_frame(&NewFrame { v4l2_sequence: meta.v4l2_sequence, ts_capture_ns: meta.ts_capture_ns, layout: meta.layout, payload: &payload, ground_truth: Some(&gt) })
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let out = f2m(&["replay", rec.to_str().unwrap(), "--model", MODEL, "-q"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stderr.contains("frame 1: ground truth joints_in_cam_m[3] is not finite"), "{stderr}");
+    assert!(stdout.contains("1 frames with non-finite ground truth left out"), "{stdout}");
+    assert!(!stdout.contains("NaN"), "{stdout}");
+}

@@ -206,6 +206,10 @@ pub enum RemapError {
     EntryWeights { index: usize, sum: u32 },
     #[error("remap table: {0}")]
     Table(#[from] TableError),
+    /// The calibration sends no ray of the view, or every ray, to one sensor pixel: the
+    /// frame would be all fill colour (or one colour), and the model would see nothing.
+    #[error("remap table: the calibration maps {distinct} distinct sensor pixel(s) into the {w} x {h} view, expected at least 2 (check cx_px, cy_px, f_px, the field of view and the mount)")]
+    Degenerate { distinct: usize, w: u32, h: u32 },
 }
 
 impl EquirectSpec {
@@ -427,6 +431,24 @@ impl RemapTable<Vec<RemapEntry>> {
         spec.validate()?;
         let mut v = vec![RemapEntry::INVALID; spec.len()];
         build_into(calib, spec, &mut v)?;
+        let mut first = None;
+        let mut distinct = 0usize;
+        for e in v.iter().filter(|e| !e.is_invalid()) {
+            match first {
+                None => {
+                    first = Some((e.x, e.y));
+                    distinct = 1;
+                }
+                Some(f) if f != (e.x, e.y) => {
+                    distinct = 2;
+                    break;
+                }
+                Some(_) => {}
+            }
+        }
+        if distinct < 2 {
+            return Err(RemapError::Degenerate { distinct, w: spec.width_px, h: spec.height_px });
+        }
         RemapTable::new(
             calib.width_px,
             calib.height_px,
@@ -468,6 +490,21 @@ impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(feature = "std")]
+    #[test]
+    fn a_calibration_that_maps_no_pixel_is_refused() {
+        let text = include_str!("../../../calib/default.toml");
+        let spec = EquirectSpec { width_px: 64, height_px: 64, ..EquirectSpec::default() };
+        let ok = crate::lens::file::parse_toml(text, "default.toml", None).unwrap();
+        assert!(RemapTable::build(&ok, &spec).is_ok());
+        let far = text.replace("cx_px = 128.0", "cx_px = 1e30");
+        if let Ok(c) = crate::lens::file::parse_toml(&far, "far.toml", None) {
+            let e = RemapTable::build(&c, &spec).unwrap_err();
+            assert!(matches!(e, RemapError::Degenerate { distinct: 0, .. }), "{e}");
+            assert!(e.to_string().contains("cx_px"), "{e}");
+        }
+    }
     use crate::lens::{Equidistant, Lens, Mount};
 
     #[test]

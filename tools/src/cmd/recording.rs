@@ -416,6 +416,16 @@ enum Source {
 fn import(a: &ImportArgs) -> anyhow::Result<()> {
     let calib = fs::read_to_string(&a.calib)
         .with_context(|| format!("reading calibration {}", a.calib.display()))?;
+    // Validate it exactly as replay will read it back from the recording (the stored text,
+    // parsed as TOML with no directory to resolve imports against), so a recording that
+    // replay would refuse is never written.
+    f2m_runtime::lens::file::parse_toml(&calib, &a.calib.display().to_string(), None).with_context(|| {
+        format!(
+            "--calib {}: a recording stores its calibration as self-contained TOML (calib/default.toml's layout, \
+             no `import` of another file), and this one does not load as such",
+            a.calib.display()
+        )
+    })?;
     if let Some(fps) = a.fps {
         if !(fps.is_finite() && fps > 0.0) {
             bail!("--fps: expected a positive frame rate, found {fps}");
@@ -584,7 +594,7 @@ mod tests {
     fn export_then_import_round_trips() {
         let d = tmpdir("rt");
         let src = d.join("src.f2mrec");
-        let calib = "model = \"equidistant\"\nf_px = 100.0\n";
+        let calib = include_str!("../../../calib/default.toml");
         let mut w = Writer::create(&src, &Header::new(calib), WriterOptions::default()).unwrap();
         let (width, height) = (6u32, 4u32);
         let mut g = GroundTruth {
@@ -688,5 +698,19 @@ mod tests {
             msg.contains("frame_999999.png") && msg.contains("expected a 6x4 frame"),
             "{msg}"
         );
+        // A calibration replay would refuse (NaN focal length) is refused at import, by
+        // file, and nothing is written.
+        let bad = d.join("bad.toml");
+        fs::write(&bad, calib.replace("f_px = 76.0", "f_px = nan")).unwrap();
+        let e = import(&ImportArgs {
+            dir: out.clone(),
+            calib: bad.clone(),
+            out: d.join("y.f2mrec"),
+            fps: Some(25.0),
+        })
+        .unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(msg.contains("bad.toml") && msg.contains("self-contained TOML"), "{msg}");
+        assert!(!d.join("y.f2mrec").exists());
     }
 }

@@ -135,6 +135,7 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     let mut osc_errors = 0u64;
+    let mut gt_nonfinite = 0u64;
     let mut first_ts_ns = None;
     let n = a.frames.map_or(n_total, |f| f.min(n_total));
     let bar = indicatif::ProgressBar::new(n as u64);
@@ -198,6 +199,18 @@ pub fn run(a: Args) -> Result<()> {
         let mut gt_joints: Option<Vec<Vec3>> = frame
             .ground_truth
             .map(|g| g.joints_in_cam_m.iter().map(|j| Vec3::from_array(*j)).collect());
+        // Damaged ground truth (NaN, infinite) is named and left out of the accuracy,
+        // never averaged into a NaN.
+        if let Some(j) = gt_joints.as_ref().and_then(|g| g.iter().position(|v| !v.is_finite())) {
+            gt_nonfinite += 1;
+            if gt_nonfinite <= 5 {
+                warn_line(
+                    &bar,
+                    format!("frame {i}: ground truth joints_in_cam_m[{j}] is not finite: expected metres; frame left out of the accuracy"),
+                );
+            }
+            gt_joints = None;
+        }
         if pose.root_relative {
             // No predicted position: compare with the ground truth moved to its pelvis.
             root_relative = true;
@@ -324,6 +337,9 @@ pub fn run(a: Args) -> Result<()> {
             sum_mpjpe / n_gt as f64 * 1e3,
             sum_pa / n_gt as f64 * 1e3
         );
+    }
+    if gt_nonfinite > 0 {
+        println!("{gt_nonfinite} frames with non-finite ground truth left out of the accuracy");
     }
     if let Some(d) = &a.overlay {
         println!("overlays: {}", d.display());
