@@ -27,6 +27,22 @@ pub fn models(name: &str) -> PathBuf {
 /// harness's own threads do not disturb it) or [`alloc::all_threads`] (every thread,
 /// for paths that span threads; keep such a binary to one test). Allocations, zeroed
 /// allocations and reallocations count; frees do not.
+/// xorshift64*: deterministic mutations and draws for tests, without a dependency.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    /// Uniform in `0..n` (0 when `n` is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
 pub mod alloc {
     use std::alloc::{GlobalAlloc, Layout, System};
     use std::cell::Cell;

@@ -582,19 +582,7 @@ fn writer_rejects_inconsistent_frames() {
     assert_eq!(Reader::open(&p).unwrap().frame_count(), 1);
 }
 
-/// xorshift64*: deterministic mutations without a dependency.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+use f2m_tests::Rng;
 
 /// Everything a caller can do with an opened reader; must never panic.
 fn exercise(b: &[u8]) -> u32 {
