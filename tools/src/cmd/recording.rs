@@ -55,10 +55,21 @@ struct ImportArgs {
     calib: PathBuf,
     #[arg(long)]
     out: PathBuf,
+    /// Replace an existing `--out` (written to `<out>.partial` and renamed over it only
+    /// when complete, so a failed import leaves the old recording intact).
+    #[arg(long)]
+    force: bool,
     /// Frame rate for timestamps (`ts = i * 1e9 / fps`); default: gt.jsonl's
     /// `ts_capture_ns`, else 30.
     #[arg(long)]
     fps: Option<f64>,
+}
+
+/// Where a recording is written until it is complete (then renamed over the output).
+pub(crate) fn partial_path(out: &std::path::Path) -> PathBuf {
+    let mut s = out.as_os_str().to_owned();
+    s.push(".partial");
+    PathBuf::from(s)
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -502,8 +513,13 @@ fn import(a: &ImportArgs) -> anyhow::Result<()> {
             format!("f2m recording import {}", env!("CARGO_PKG_VERSION")),
         )
         .with_meta("source", a.dir.display().to_string());
+    if a.out.exists() && !a.force {
+        bail!("{}: already exists; pass --force to replace it (it is replaced only once the import is complete)", a.out.display());
+    }
+    let partial = partial_path(&a.out);
+    let result = (|| -> anyhow::Result<_> {
     let mut wr = Writer::create(
-        &a.out,
+        &partial,
         &header,
         WriterOptions {
             sync: SyncPolicy::OnClose,
@@ -567,7 +583,19 @@ fn import(a: &ImportArgs) -> anyhow::Result<()> {
         })
         .with_context(|| format!("{}", p.display()))?;
     }
-    let done = wr.finish()?;
+    Ok(wr.finish()?)
+    })();
+    let done = match result {
+        Ok(done) => {
+            fs::rename(&partial, &a.out)
+                .with_context(|| format!("renaming {} to {}", partial.display(), a.out.display()))?;
+            done
+        }
+        Err(e) => {
+            let _ = fs::remove_file(&partial);
+            return Err(e);
+        }
+    };
     println!(
         "imported {} frames ({w}x{h}) into {} ({} bytes)",
         done.frames,
@@ -652,6 +680,7 @@ mod tests {
             calib: out.join("calibration.toml"),
             out: back.clone(),
             fps: None,
+            force: false,
         })
         .unwrap();
         let mut r = Reader::open(&back).unwrap();
@@ -691,6 +720,7 @@ mod tests {
             calib: out.join("calibration.toml"),
             out: d.join("x.f2mrec"),
             fps: Some(25.0),
+            force: false,
         })
         .unwrap_err();
         let msg = format!("{e:#}");
@@ -707,10 +737,20 @@ mod tests {
             calib: bad.clone(),
             out: d.join("y.f2mrec"),
             fps: Some(25.0),
+            force: false,
         })
         .unwrap_err();
         let msg = format!("{e:#}");
         assert!(msg.contains("bad.toml") && msg.contains("self-contained TOML"), "{msg}");
         assert!(!d.join("y.f2mrec").exists());
+        // An existing recording is not replaced without --force, and a failed import
+        // with --force leaves it intact (nothing half-written is left either).
+        let before = fs::read(&back).unwrap();
+        let e = import(&ImportArgs { dir: out.clone(), calib: out.join("calibration.toml"), out: back.clone(), fps: None, force: false })
+            .unwrap_err();
+        assert!(format!("{e:#}").contains("already exists"), "{e:#}");
+        assert!(import(&ImportArgs { dir: out.clone(), calib: bad.clone(), out: back.clone(), fps: None, force: true }).is_err());
+        assert_eq!(fs::read(&back).unwrap(), before);
+        assert!(!partial_path(&back).exists());
     }
 }

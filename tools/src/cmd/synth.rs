@@ -347,12 +347,7 @@ fn lens_json(calib: &Calibration) -> anyhow::Result<serde_json::Value> {
     }))
 }
 
-/// Where a recording is written until it is complete.
-fn partial_path(out: &std::path::Path) -> PathBuf {
-    let mut s = out.as_os_str().to_owned();
-    s.push(".partial");
-    PathBuf::from(s)
-}
+use super::recording::partial_path;
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     if a.frames == 0 {
