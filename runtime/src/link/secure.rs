@@ -619,11 +619,11 @@ mod tests {
         LinkKey { id, key: k }
     }
 
-    fn packet(n: usize, fill: u8) -> [u8; 64] {
+    /// 64 bytes that start like an `FM` packet (the envelope does not parse them).
+    fn packet(fill: u8) -> [u8; 64] {
         let mut p = [fill; 64];
         p[0] = b'F';
         p[1] = b'M';
-        let _ = n;
         p
     }
 
@@ -632,7 +632,7 @@ mod tests {
         let k = key(3);
         let mut s = Sealer::new(&k, BootId::new(10, [1; 8]));
         let mut o = Opener::new(&k);
-        let p = packet(64, 7);
+        let p = packet(7);
         let mut buf = [0u8; MAX_SEALED_LEN];
         let sealed = s.seal(&p, &mut buf).unwrap();
         assert_eq!(sealed.len(), 64 + SECURE_OVERHEAD);
@@ -680,7 +680,7 @@ mod tests {
         let mut old = Sealer::new(&k, BootId::new(100, [2; 8]));
         let mut new = Sealer::new(&k, BootId::new(200, [3; 8]));
         let mut o = Opener::new(&k);
-        let p = packet(64, 9);
+        let p = packet(9);
         let (mut b1, mut b2, mut out) = ([0u8; MAX_SEALED_LEN], [0u8; MAX_SEALED_LEN], [0u8; MAX_PACKET_LEN]);
         let a = old.seal(&p, &mut b1).unwrap().to_vec();
         let b = new.seal(&p, &mut b2).unwrap().to_vec();

@@ -700,18 +700,14 @@ mod tests {
         // 208 bytes on disk declaring a 2^31 x 3 f64 `v_template` (48 GiB).
         let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/size_bomb.npz");
         let t0 = std::time::Instant::now();
-        let msg = BodyModel::load(&p).err().map(|e| format!("{e:#}")).unwrap_or_default();
-        let chain = {
-            let e = BodyModel::load(&p).err().unwrap();
-            let mut s = e.to_string();
-            let mut src = std::error::Error::source(&e);
-            while let Some(x) = src {
-                s.push_str(&format!(": {x}"));
-                src = x.source();
-            }
-            s
-        };
-        assert!(chain.contains("v_template") && chain.contains("at most"), "{msg} / {chain}");
+        let e = BodyModel::load(&p).err().expect("a size bomb must be refused");
+        let mut chain = e.to_string();
+        let mut src = std::error::Error::source(&e);
+        while let Some(x) = src {
+            chain.push_str(&format!(": {x}"));
+            src = x.source();
+        }
+        assert!(chain.contains("v_template") && chain.contains("at most"), "{chain}");
         assert!(t0.elapsed() < std::time::Duration::from_secs(2), "refused quickly");
     }
 
