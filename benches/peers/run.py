@@ -4,6 +4,8 @@
 
     .venv/bin/python benches/peers/run.py              # from the workspace root
     .venv/bin/python benches/peers/run.py --rounds 600 --warmup 40 --cpu 1
+    .venv/bin/python benches/peers/run.py --threads 2 --out docs/performance_2threads.md \
+        --plot docs/performance_2threads.png      # every engine on two threads
 
 Method:
 * Inputs: `--frames` frames of the demo recording (`models/demo/demo.f2mrec`) through the
@@ -19,8 +21,10 @@ Method:
 * One round runs every engine once on the same input, in an order rotated by one each
   round; `--warmup` rounds first, then `--rounds` measured ones; the garbage collector is
   off during the rounds; this process and the worker are pinned to one CPU (`--cpu`,
-  `--no-pin`). Every engine is single-threaded (tract's default;
-  onnxruntime `intra_op_num_threads = inter_op_num_threads = 1`; `torch.set_num_threads(1)`).
+  `--no-pin`). Every engine runs `--threads` threads (default 1: tract's default;
+  onnxruntime `intra_op_num_threads = --threads`, `inter_op_num_threads = 1`;
+  `torch.set_num_threads(--threads)`; tract `Engine::set_threads`, its kernels on a
+  private pool); with more than one thread the pinning is to that many CPUs.
 * PyTorch: the eager `models/fish2mesh/model.py` with the weights taken from the shipped
   `edge_f32.onnx` initializers (Linear weights are found through the bias `Add` that
   follows their `MatMul`, or the node's scope name; all names must map exactly), so it
@@ -36,9 +40,15 @@ from __future__ import annotations
 
 import os
 
-# One thread everywhere: must be set before numpy / torch load their BLAS.
+# The thread count everywhere (`--threads`, default 1): must be set before numpy / torch
+# load their BLAS.
+import sys as _sys  # noqa: E402
+
+_THREADS = "1"
+if "--threads" in _sys.argv[:-1]:
+    _THREADS = _sys.argv[_sys.argv.index("--threads") + 1]
 for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_k] = "1"
+    os.environ[_k] = _THREADS
 
 import argparse  # noqa: E402
 import datetime  # noqa: E402
@@ -173,9 +183,9 @@ def torch_from_ckpt(path: Path) -> Fish2Mesh:
     return model.eval()
 
 
-def ort_session(path: Path) -> ort.InferenceSession:
+def ort_session(path: Path, threads: int = 1) -> ort.InferenceSession:
     so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
+    so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
@@ -289,8 +299,9 @@ def cargo_lock_version(crate: str) -> str:
 
 
 class Worker:
-    def __init__(self, exe: Path, npz: Path, graphs: dict[str, Path]):
-        cmd = [str(exe), "--serve", "--inputs", str(npz)] + [f"{k}={v}" for k, v in graphs.items()]
+    def __init__(self, exe: Path, npz: Path, graphs: dict[str, Path], threads: int = 1):
+        cmd = ([str(exe), "--serve", "--inputs", str(npz), "--threads", str(threads)]
+               + [f"{k}={v}" for k, v in graphs.items()])
         self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.load_ms = {}
         while True:
@@ -351,6 +362,8 @@ def torch_engine(model: Fish2Mesh, image: np.ndarray, epe: np.ndarray):
         with torch.inference_mode():
             out = model(x, e)
         t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+        if isinstance(out, tuple):  # params first (joints_aux, error_mm follow)
+            out = out[0]
         return t1 - t0, c1 - c0, out.numpy().reshape(-1), None
     return run
 
@@ -444,6 +457,7 @@ def main(argv=None):
     ap.add_argument("--no-build", action="store_true", help=f"do not run `{' '.join(WORKER_CMD)}` first")
     ap.add_argument("--out", default="docs/performance.md")
     ap.add_argument("--plot", default="docs/performance.png")
+    ap.add_argument("--threads", type=int, default=1, help="threads of every engine (parsed before imports)")
     ap.add_argument("--raw", help="also write every measured run (round, input, position, engine, wall/cpu ns) as JSON")
     a = ap.parse_args(argv)
     if a.rounds < 10 or a.warmup < 0:
@@ -451,12 +465,19 @@ def main(argv=None):
     command = "python benches/peers/run.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                 " " + shlex.join(sys.argv[1:] if argv is None else argv))
     f32_path, int8_path = ROOT / a.f32, ROOT / a.int8
-    torch.set_num_threads(1)
+    if a.threads < 1 or str(a.threads) != _THREADS:
+        ap.error(f"--threads: expected a count >= 1 (read {_THREADS} before the imports)")
+    torch.set_num_threads(a.threads)
     torch.set_num_interop_threads(1)
+    cpus = None
     if not a.no_pin:
+        avail = sorted(os.sched_getaffinity(0))
         if a.cpu is None:
-            a.cpu = max(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {a.cpu})  # the worker inherits it
+            a.cpu = avail[-1]
+        cpus = [a.cpu] + [c for c in reversed(avail) if c != a.cpu][:a.threads - 1]
+        if len(cpus) < a.threads:
+            ap.error(f"--threads {a.threads}: this process may use only {len(avail)} CPUs")
+        os.sched_setaffinity(0, set(cpus))  # the worker inherits it
     else:
         a.cpu = None
 
@@ -481,18 +502,18 @@ def main(argv=None):
         try:
             tmodel, torch_src = torch_from_onnx(m32, cfg), f"the initializers of `{a.f32}` (every parameter mapped by name)"
         except KeyError as e:
-            ck = ROOT / "models/fish2mesh/runs/edge/ema.pt"
+            ck = ROOT / "models/fish2mesh/state/edge/ema_conf.pt"
             print(f"ONNX weights do not map ({e}); loading {rel(ck)}", flush=True)
             tmodel, torch_src = torch_from_ckpt(ck), f"`{rel(ck)}` (the ONNX initializer names did not map: {e})"
 
     notes = []
     engines: dict[str, object] = {}
-    worker = Worker(exe, npz, {"f32": f32_path, "int8": int8_path})
+    worker = Worker(exe, npz, {"f32": f32_path, "int8": int8_path}, a.threads)
     engines["tract f32"] = tract_engine(worker, "f32")
     engines["tract int8"] = tract_engine(worker, "int8")
-    engines["onnxruntime f32"] = ort_engine(ort_session(f32_path), image, epe)
+    engines["onnxruntime f32"] = ort_engine(ort_session(f32_path, a.threads), image, epe)
     try:
-        s8 = ort_session(int8_path)
+        s8 = ort_session(int8_path, a.threads)
         s8.run(["params"], {"image": image[0], "epe": epe})
         engines["onnxruntime int8"] = ort_engine(s8, image, epe)
     except Exception as e:  # noqa: BLE001 (reported in the document)
@@ -501,6 +522,9 @@ def main(argv=None):
     names = list(engines)
     graph_of = {"tract f32": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
                 "onnxruntime int8": a.int8, "PyTorch f32 (eager)": "model.py, same weights"}
+    form_of = {"tract f32": "ONNX f32, tract-optimised at load", "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised",
+               "onnxruntime f32": "ONNX f32, ORT_ENABLE_ALL", "onnxruntime int8": "ONNX int8, ORT_ENABLE_ALL",
+               "PyTorch f32 (eager)": "eager module"}
 
     own = {os.getpid(), worker.p.pid}
     others_seen: list[str] = []
@@ -593,22 +617,22 @@ def main(argv=None):
     L = []
     L.append("# Performance: the edge graph in tract, onnxruntime and PyTorch\n")
     L.append(f"Generated by `benches/peers/run.py` on {date}; do not edit by hand, rerun it. "
-             f"Command (workspace root): `{command}`. The plot: `docs/performance.png`.\n")
+             f"Command (workspace root): `{command}`. The plot: `{a.plot}`.\n")
     L.append(f"One inference of the shipped edge graph (`{a.f32}` / `{a.int8}`, batch 1, image "
              f"`[1,3,{cfg.input_hw[0]},{cfg.input_hw[1]}]`, epe `[1,{cfg.n_tokens},{cfg.dim}]`), every engine "
-             f"single-threaded, {a.rounds} measured rounds after {a.warmup} warm-up rounds; each round runs every "
+             f"{'single-threaded' if a.threads == 1 else f'on {a.threads} threads'}, {a.rounds} measured rounds after {a.warmup} warm-up rounds; each round runs every "
              f"engine once on the same input (one of {len(frame_ids)} demo frames, rotating), in an order rotated "
              "by one each round.\n")
     L.append("## Result\n")
-    L.append("| engine | graph | median ms | p90 ms | p99 ms | min ms | CPU ms (median) | / tract f32 | / tract int8 "
+    L.append("| engine | graph | form | threads | median ms | p90 ms | p99 ms | min ms | CPU ms (median) | / tract f32 | / tract int8 "
              "| GFLOP/s (median) | % of peak (median / min) | max abs diff vs onnxruntime f32 |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in names:
         s = st[n]
         gf = flops / (s["median"] * 1e-3) / 1e9
         pm = 100 * flops / (s["median"] * 1e-3) / peak
         pmin = 100 * flops / (s["min"] * 1e-3) / peak
-        L.append(f"| {n} | {graph_of[n]} | **{s['median']:.2f}** | {s['p90']:.2f} | {s['p99']:.2f} | {s['min']:.2f} "
+        L.append(f"| {n} | {graph_of[n]} | {form_of[n]} | {a.threads} | **{s['median']:.2f}** | {s['p90']:.2f} | {s['p99']:.2f} | {s['min']:.2f} "
                  f"| {cst[n]['median']:.2f} | {s['median'] / tf:.2f} | {s['median'] / ti:.2f} | {gf:.1f} "
                  f"| {pm:.1f} / {pmin:.1f} | {maxdiff[n]:.2e} |")
     L.append("")
@@ -617,7 +641,8 @@ def main(argv=None):
              "all measured runs. GFLOP/s and % of peak use the f32 graph's work for every engine (the same network), "
              f"{fmt_g(flops)} GFLOP per inference, and the measured peak {peak / 1e9:.1f} GFLOP/s (below). CPU ms is "
              "the engine thread's CPU time per run (`CLOCK_THREAD_CPUTIME_ID`), which excludes time the scheduler "
-             "gave to other processes.\n")
+             "gave to other processes" + (" and, with several threads, the work of the engine's other threads"
+                                          if a.threads > 1 else "") + ".\n")
     line = ("**tract vs onnxruntime** (medians): "
             f"tract f32 / onnxruntime f32 = **{tf / of:.2f}**; tract int8 / onnxruntime f32 = **{ti / of:.2f}**")
     if "onnxruntime int8" in st:
@@ -629,7 +654,7 @@ def main(argv=None):
              f"{st['tract f32']['min'] / st['onnxruntime f32']['min']:.2f}, by CPU time: "
              f"{cst['tract f32']['median'] / cst['onnxruntime f32']['median']:.2f}.\n")
     L.append(line)
-    L.append("![latency per engine](performance.png)\n")
+    L.append(f"![latency per engine]({Path(a.plot).name})\n")
 
     L.append("## Work counted from the graph\n")
     L.append("Multiply-accumulates (MACs) of one inference, from the ONNX nodes with shapes from "
@@ -684,9 +709,10 @@ def main(argv=None):
              f"{worker.load_ms.get('int8', float('nan')):.0f} ms (int8); tract times each run itself; the pipe "
              f"round trip adds a median {np.median(rtt) / 1e3:.0f} us outside the figures. onnxruntime and PyTorch "
              "are timed around the Python call (`perf_counter_ns`), so their figures include the Python binding.")
-    affinity = (f"this process and the tract worker pinned to CPU {a.cpu} (`sched_setaffinity`, so every engine "
-                "runs on the same core; `--no-pin` lets the scheduler choose)" if a.cpu is not None
-                else "not pinned (`--no-pin`)")
+    affinity = ((f"this process and the tract worker pinned to CPU {a.cpu} (`sched_setaffinity`, so every engine "
+                 "runs on the same core; `--no-pin` lets the scheduler choose)" if a.threads == 1 else
+                 f"this process and the tract worker pinned to CPUs {sorted(cpus)} (`sched_setaffinity`)")
+                if cpus is not None else "not pinned (`--no-pin`)")
     L.append(f"* Run: {elapsed:.0f} s of rounds, {affinity}, garbage collector off. Load average "
              f"{load0[0]:.2f} before, {load1[0]:.2f} after. During the rounds the whole machine was busy "
              f"{machine_busy_cores:.2f} cores on average, this benchmark {own_cores:.2f}, others "
@@ -708,7 +734,8 @@ def main(argv=None):
         Path(a.raw).write_text(json.dumps({"command": command, "date": date, "runs": raw}))
     out = ROOT / a.out
     out.write_text("\n".join(L))
-    title = (f"Fish2Mesh edge graph, {a.rounds} interleaved rounds, single thread, {ci.get('Model name', '?')}, "
+    title = (f"Fish2Mesh edge graph, {a.rounds} interleaved rounds, "
+             f"{'single thread' if a.threads == 1 else f'{a.threads} threads'}, {ci.get('Model name', '?')}, "
              f"{date}" + ("" if idle else " (machine not idle)"))
     plot(ROOT / a.plot, names, wall, title)
     print(out.read_text())

@@ -23,6 +23,7 @@ struct FileConfig {
     heartbeat_ms: Option<u64>,
     pace: Option<bool>,
     slow_ms: Option<u64>,
+    threads: Option<u16>,
     camera: Option<CameraFile>,
     allow_remote_osc: Option<bool>,
     /// The pre-shared link key file (`f2m keygen`).
@@ -142,6 +143,8 @@ pub struct Config {
     pub heartbeat_ms: u64,
     pub pace: bool,
     pub slow_ms: Option<u64>,
+    /// Inference threads for one frame (`Engine::set_threads`).
+    pub threads: usize,
     pub camera: CameraConfig,
     /// The smoothing applied to poses before they are sent; `None`: off.
     pub filter: Option<f2m_runtime::filter::FilterParams>,
@@ -314,6 +317,10 @@ impl Partial {
             heartbeat_ms: f.heartbeat_ms.unwrap_or(1000).max(10),
             pace: !cli.no_pace && f.pace.unwrap_or(true),
             slow_ms: cli.slow_ms.or(f.slow_ms),
+            threads: match cli.threads.or(f.threads).unwrap_or(1) {
+                n @ 1..=64 => n as usize,
+                n => bail!("{name}: threads: {n}, expected 1..=64"),
+            },
             camera,
         })
     }

@@ -86,6 +86,11 @@ struct Cli {
     /// Artificial extra inference time per frame, ms (to test scheduling under load).
     #[arg(long)]
     slow_ms: Option<u64>,
+    /// Inference threads for one frame (tract's intra-op pool; `threads` in the config).
+    /// Default 1: on the 2-core hosts measured (docs/performance.md, "Threads") a second
+    /// thread does not speed the edge graph up; large graphs gain.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
+    threads: Option<u16>,
     /// Status LED as `<gpiochip>:<line>` (e.g. `/dev/gpiochip0:17`): steady while
     /// tracking, 1 Hz blink without camera, 4 Hz on error.
     #[arg(long)]
@@ -314,7 +319,10 @@ fn run() -> Result<()> {
         decoder,
         tables: flash::table_source(&cfg.tables)?,
     };
-    let (mut pipeline, report) = match builder.build(layout) {
+    let (mut pipeline, report) = match builder.build(layout).and_then(|(mut p, r)| {
+        p.set_threads(cfg.threads)?;
+        Ok((p, r))
+    }) {
         Ok(built) => built,
         Err(e) => {
             let text = e.to_string();

@@ -47,7 +47,7 @@ def export_onnx(model: Fish2Mesh, path: str, extra_meta: dict[str, str] | None =
     epe = model.epe_tensor().detach()
     buf = io.BytesIO()
     set_fused(model, False)  # the explicit attention form (what tract optimises)
-    outputs = ["params", "joints_aux"] if model.export_aux and model.head_joints is not None else ["params"]
+    outputs = model.output_names()
     with torch.no_grad():
         torch.onnx.export(model, (image, epe), buf, input_names=["image", "epe"], output_names=outputs,
                           opset_version=OPSET, dynamo=False, do_constant_folding=True)

@@ -70,6 +70,11 @@ class Config:
     # the joint's equirect (u, v), supervised like the heatmaps; the pooled features join the
     # grid features in the heads (0: off).
     joint_pool_dim: int = 0
+    # Error head (0: off): an MLP of this width on the heads' features (detached: it never
+    # changes the pose) and the per-joint pooling maps' peaks, regressing the log of the
+    # frame's own MPJPE; trained after the pose on the frozen model (`train_conf.py`) and
+    # exported as the graph's output `error_mm`, the runtime's confidence (PROTOCOL.md).
+    err_head_dim: int = 0
 
     @property
     def tokens_hw(self) -> tuple[int, int]:
@@ -306,6 +311,12 @@ class Fish2Mesh(nn.Module):
         self.head_betas = nn.Linear(hid, N_BETAS)
         self.head_cam = nn.Linear(hid, 3)
         self.head_joints = nn.Linear(hid, N_JOINTS * 3) if cfg.aux_joints else None
+        if cfg.err_head_dim:
+            n_err = hid + (N_JOINTS if cfg.joint_pool_dim else 0)
+            self.err_head = nn.Sequential(nn.Linear(n_err, cfg.err_head_dim), nn.GELU(),
+                                          nn.Linear(cfg.err_head_dim, 1))
+        else:
+            self.err_head = None
         if cfg.aux_heatmap_stage >= 0:
             hs = cfg.aux_heatmap_stage
             if hs >= len(cfg.depths):
@@ -353,11 +364,23 @@ class Fish2Mesh(nn.Module):
             return torch.zeros(1, self.cfg.n_tokens, self.cfg.dim, device=next(self.parameters()).device)
         return self.epe_table[self.epe_idx].unsqueeze(0)
 
+    def output_names(self) -> list[str]:
+        """The graph's outputs, in order: `params`, then `joints_aux` and `error_mm` when
+        the model has those heads."""
+        names = ["params"]
+        if self.export_aux and self.head_joints is not None:
+            names.append("joints_aux")
+        if self.err_head is not None:
+            names.append("error_mm")
+        return names
+
     def forward(self, image, epe):
         out = self.forward_train(image, epe, heat=False)
-        if self.export_aux and self.head_joints is not None:
-            return out["params"], out["joints_aux"]
-        return out["params"]
+        names = self.output_names()
+        if len(names) == 1:
+            return out["params"]
+        return tuple(out["params"] if k == "params" else out["joints_aux"] if k == "joints_aux"
+                     else out["log_err_mm"].exp() for k in names)
 
     def forward_train(self, image, epe, heat: bool = True) -> dict[str, torch.Tensor]:
         """`params` [B,157]; `joints_aux` [B,24,3] (pelvis-relative, metres) when the
@@ -383,12 +406,17 @@ class Fish2Mesh(nn.Module):
             (h, w), c = self.final_hw, x.shape[2]
             xg = x.view(b, g, h // g, g, w // g, c).mean(dim=(2, 4))  # [B, g, g, C]
             feats = [self.cell(xg).reshape(b, -1)]
+        att = None
         if self.joint_logits is not None:
             att = self.joint_logits(x).transpose(1, 2).softmax(dim=-1)  # [B, 24, L]
             feats.append((att @ self.joint_feat(x)).reshape(b, -1))  # [B, 24 * d]
             if heat:
                 res["pool_uv"] = att.float() @ self.pool_uv  # [B, 24, 2]
         f = self.trunk(feats[0] if len(feats) == 1 else torch.cat(feats, dim=1))
+        if self.err_head is not None:
+            z = f.detach() if att is None else torch.cat([f.detach(), att.detach().amax(dim=-1)], dim=1)
+            res["err_in"] = z
+            res["log_err_mm"] = self.err_head(z).view(-1, 1)  # [B, 1]
         res["params"] = torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)
         if self.head_joints is not None:
             res["joints_aux"] = self.head_joints(f).view(-1, N_JOINTS, 3)

@@ -11,9 +11,11 @@ mean of the training joints in the camera frame, the same for every frame: what 
 model that ignores the image scores), their ratio (the generalisation checks ask for at
 most 2/3), per-joint errors, errors of joints in the view (the ground truth's
 `in_image`) vs out of it, the per-subject distribution, and, when the graph has the
-`joints_aux` output, the Spearman correlation between the per-frame confidence
-(`exp(-d / 0.08 m)`, d the mean distance between the SMPL-decoded and the auxiliary
-pelvis-relative joints: the runtime's formula) and the per-frame MPJPE.
+`error_mm` output (the error head, `train_conf.py`) or the `joints_aux` output, the
+Spearman correlation between the per-frame confidence and the per-frame MPJPE: the
+runtime's formula, `exp(-e / 80 mm)` of the predicted error, or without the error head
+`exp(-d / 0.08 m)`, d the mean distance between the SMPL-decoded and the auxiliary
+pelvis-relative joints (both are reported when both exist).
 """
 from __future__ import annotations
 
@@ -46,15 +48,17 @@ def onnx_outputs(path: str, split: Split):
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
-    want = ["params"] + (["joints_aux"] if "joints_aux" in names else [])
-    ps, ja = [], []
+    want = ["params"] + [k for k in ("joints_aux", "error_mm") if k in names]
+    ps, ja, em = [], [], []
     for i in range(split.n):
         b = split.batch(np.array([i]))
-        out = sess.run(want, {"image": b["image"].numpy(), "epe": epe})
-        ps.append(out[0][0])
-        if len(out) > 1:
-            ja.append(out[1][0])
-    return np.stack(ps), (np.stack(ja) if ja else None)
+        out = dict(zip(want, sess.run(want, {"image": b["image"].numpy(), "epe": epe})))
+        ps.append(out["params"][0])
+        if "joints_aux" in out:
+            ja.append(out["joints_aux"][0])
+        if "error_mm" in out:
+            em.append(float(out["error_mm"].reshape(-1)[0]))
+    return np.stack(ps), (np.stack(ja) if ja else None), (np.array(em) if em else None)
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
@@ -63,7 +67,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
-def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec) -> dict:
+def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec, error_mm=None) -> dict:
     _, _, _, joints = decode(torch.from_numpy(params.astype(np.float32)), dec)
     pred = joints.numpy().astype(np.float64) * 1000
     gt = split.joints_in_cam_m[:split.n].astype(np.float64) * 1000
@@ -100,11 +104,28 @@ def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec) -> 
         rel = joints.numpy() - joints.numpy()[:, :1]
         d = np.linalg.norm(rel - joints_aux, axis=-1).mean(-1)
         conf = np.exp(-d / CONFIDENCE_SCALE_M)
-        r["confidence"] = {"formula": f"exp(-d / {CONFIDENCE_SCALE_M} m)", "mean": float(conf.mean()),
-                           "spearman_vs_frame_mpjpe": spearman(conf, e.mean(-1)),
-                           "spearman_vs_frame_pa_mpjpe": spearman(conf, e_pa.mean(-1))}
+        r["confidence_disagreement"] = {"formula": f"exp(-d / {CONFIDENCE_SCALE_M} m)", "mean": float(conf.mean()),
+                                        "spearman_vs_frame_mpjpe": spearman(conf, e.mean(-1)),
+                                        "spearman_vs_frame_pa_mpjpe": spearman(conf, e_pa.mean(-1))}
+        r["confidence"] = dict(r["confidence_disagreement"], source="joints_aux disagreement")
         r["aux_joints_pa_mpjpe_mm"] = float(np.linalg.norm(
             similarity_align(joints_aux.astype(np.float64) * 1000, gt - gt[:, :1]) - (gt - gt[:, :1]), axis=-1).mean())
+    if error_mm is not None:
+        em = np.asarray(error_mm, np.float64)
+        head_conf = np.exp(-(em / 1000) / CONFIDENCE_SCALE_M)
+        r["confidence_error_head"] = {"formula": f"exp(-error_mm / {CONFIDENCE_SCALE_M * 1000:g} mm)",
+                                      "spearman_vs_frame_mpjpe": spearman(head_conf, e.mean(-1)),
+                                      "predicted_mpjpe_mm_mean": float(em.mean()), "mpjpe_mm_mean": float(e.mean())}
+        if joints_aux is not None:  # the runtime's combination (f2m_runtime::pipeline)
+            est = np.sqrt(em * np.maximum(d * 1000, 1e-3))
+            formula = f"exp(-sqrt(error_mm * d_mm) / {CONFIDENCE_SCALE_M * 1000:g} mm)"
+            source = "error head and joints_aux disagreement (geometric mean)"
+        else:
+            est, formula, source = em, r["confidence_error_head"]["formula"], "error head (graph output error_mm)"
+        conf = np.exp(-(est / 1000) / CONFIDENCE_SCALE_M)
+        r["confidence"] = {"source": source, "formula": formula, "mean": float(conf.mean()),
+                           "spearman_vs_frame_mpjpe": spearman(conf, e.mean(-1)),
+                           "spearman_vs_frame_pa_mpjpe": spearman(conf, e_pa.mean(-1))}
     r["_per_frame_pa"] = e_pa.mean(-1)
     r["_per_joint"] = (e_pa.mean(0), c_pa.mean(0))
     r["_vis"] = (float(e_pa[vis].mean()) if vis.any() else np.nan, float(e_pa[~vis].mean()) if (~vis).any() else np.nan)
@@ -166,18 +187,18 @@ def main(argv=None):
     for s in a.split:
         sp = Split(a.data, s, a.n, in_ram=False)
         if model is not None:
-            p, ja = predict(model, sp, dec, aux=True)
-            p, ja = p.numpy(), (ja.numpy() if ja is not None else None)
+            p, ja, em = predict(model, sp, dec, aux=True)
+            p, ja, em = p.numpy(), (ja.numpy() if ja is not None else None), (em.numpy() if em is not None else None)
         else:
-            p, ja = onnx_outputs(a.onnx, sp)
-        reports.append(split_report(s, sp, p, ja, mean_joints, dec))
+            p, ja, em = onnx_outputs(a.onnx, sp)
+        reports.append(split_report(s, sp, p, ja, mean_joints, dec, em))
     out = {"source": a.ckpt or a.onnx, "splits": [{k: v for k, v in r.items() if not k.startswith("_")} for r in reports]}
     for r in out["splits"]:
         line = (f"{r['split']}: n {r['n']}, MPJPE {r['mpjpe_mm']:.1f}, PA-MPJPE {r['pa_mpjpe_mm']:.1f} mm; "
                 f"constant skeleton PA {r['const_pa_mpjpe_mm']:.1f} (ratio {r['pa_ratio_to_const']:.2f}); "
                 f"in view PA {r['in_view']['pa_mpjpe_mm']}, out of view {r['out_of_view']['pa_mpjpe_mm']}")
         if "confidence" in r:
-            line += f"; confidence Spearman vs MPJPE {r['confidence']['spearman_vs_frame_mpjpe']:.2f}"
+            line += f"; confidence ({r['confidence']['source']}) Spearman vs MPJPE {r['confidence']['spearman_vs_frame_mpjpe']:.2f}"
         print(line)
     if a.json:
         json.dump(out, open(a.json, "w"), indent=1)

@@ -242,14 +242,15 @@ def losses(out: dict, b, decoder, w):
 @torch.no_grad()
 def predict(model: Fish2Mesh, split: Split, decoder: JointDecoder | None = None, n: int | None = None,
             bs: int = 64, idx_all: np.ndarray | None = None, aux: bool = False):
-    """SMPL params `[N,157]` (and `joints_aux` when `aux`) of `n` frames (or `idx_all`)."""
+    """SMPL params `[N,157]` of `n` frames (or `idx_all`); with `aux`, also `joints_aux`
+    `[N,24,3]` and `error_mm` `[N]` (each `None` when the model lacks that head)."""
     model.eval()
     set_fused(model, True)
     epe = model.epe_tensor()
     if idx_all is None:
         n = split.n if n is None else min(n, split.n)
         idx_all = np.arange(n)
-    out, outa = [], []
+    out, outa, oute = [], [], []
     for s in range(0, len(idx_all), bs):
         idx = idx_all[s:s + bs]
         b = split.batch(idx)
@@ -257,9 +258,11 @@ def predict(model: Fish2Mesh, split: Split, decoder: JointDecoder | None = None,
         out.append(o["params"].float())
         if aux and "joints_aux" in o:
             outa.append(o["joints_aux"].float())
+        if aux and "log_err_mm" in o:
+            oute.append(o["log_err_mm"].float().exp().view(-1))
     params = torch.cat(out)
     if aux:
-        return params, (torch.cat(outa) if outa else None)
+        return params, (torch.cat(outa) if outa else None), (torch.cat(oute) if oute else None)
     return params
 
 

@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p f2m-runtime --example tract_latency -- <model.onnx>... \
-//!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile] [--kernels]
+//!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile] [--kernels] [--threads 1]
 //! ```
 //!
 //! For each graph it prints one line: load+optimise time, median, p99 and min of `runs`
@@ -16,14 +16,17 @@
 //! `--kernels` (implies `--profile`) splits the matmuls by the tract-linalg kernel each one
 //! runs (`OptMatMul [avx2_mmm_i32_8x8]`): which kernel this CPU got is what decides
 //! whether the int8 graph beats the f32 one (`models/edge/MODEL_CARD.md`, "Latency").
+//! `--threads N` runs tract's kernels on an N-thread pool (`tract-linalg`'s
+//! `multithread-mm`, as `Engine::set_threads`); the CPU column then sums every thread.
 //!
 //! ```text
-//! tract_latency --serve --inputs <inputs.npz> <name>=<model.onnx>...
+//! tract_latency --serve --inputs <inputs.npz> [--threads N] <name>=<model.onnx>...
 //! ```
 //!
 //! Serve mode is the tract side of the peer benchmark (`benches/peers/run.py`): it loads
 //! every graph through the runtime's own [`f2m_runtime::infer::Engine`] (shapes pinned,
-//! optimised, one state reused, EPE set once), reads `image` `[K, 1, 3, H, W]` (or
+//! optimised, one state reused, EPE set once; `--threads N` applies to the graphs named
+//! after it, [`Engine::set_threads`](f2m_runtime::infer::Engine::set_threads)), reads `image` `[K, 1, 3, H, W]` (or
 //! `[K, 3, H, W]`) and `epe` `[1, T, C]` from the npz, prints `ready <name> <load_ms>` per
 //! graph and then `ready`, and answers one line per command on stdin:
 //!
@@ -49,10 +52,11 @@ struct Args {
     rtol: f32,
     profile: bool,
     kernels: bool,
+    threads: usize,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false };
+    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false, threads: 1 };
     let mut it = std::env::args().skip(1);
     while let Some(s) = it.next() {
         match s.as_str() {
@@ -65,6 +69,7 @@ fn parse_args() -> Result<Args> {
                 a.kernels = true;
             }
             "--rtol" => a.rtol = it.next().context("--rtol: expected a number")?.parse()?,
+            "--threads" => a.threads = it.next().context("--threads: expected a count")?.parse()?,
             "-h" | "--help" => {
                 println!("usage: tract_latency <model.onnx>... [--runs N] [--warmup N] [--check npz] [--rtol R]");
                 std::process::exit(0);
@@ -167,6 +172,17 @@ fn main() -> Result<()> {
         return serve::main(std::env::args().skip(2).collect());
     }
     let a = parse_args()?;
+    if a.threads > 1 {
+        multithread::set_default_executor(multithread::Executor::multithread(a.threads));
+    }
+    // Experiment: F2M_TRACT_GATES=0 threads every matmul and elementwise op regardless of
+    // size (tract's defaults keep small ones on the calling thread).
+    if let Ok(g) = std::env::var("F2M_TRACT_GATES") {
+        let g: usize = g.parse().context("F2M_TRACT_GATES: expected a count")?;
+        multithread::set_threading_panel_threshold(g);
+        multithread::set_threading_element_threshold(g);
+        multithread::set_threading_mac_threshold(g);
+    }
     let mut failed = false;
     for path in &a.models {
         let t0 = Instant::now();
@@ -205,14 +221,16 @@ fn main() -> Result<()> {
             profile(&mut state, &inputs, a.runs, a.kernels)?;
         }
         let mut line = format!(
-            "{}: load+optimise {:.0} ms, median {:.2} ms, p99 {:.2} ms, min {:.2} ms, cpu {:.2} ms/run ({} runs)",
+            "{}: load+optimise {:.0} ms, median {:.2} ms, p99 {:.2} ms, min {:.2} ms, cpu {:.2} ms/run ({} runs, {} thread{})",
             path.display(),
             load_ms,
             percentile_ms(&ms, 0.5),
             percentile_ms(&ms, 0.99),
             ms.first().copied().unwrap_or(f64::NAN),
             cpu_ms,
-            a.runs
+            a.runs,
+            a.threads,
+            if a.threads == 1 { "" } else { "s" }
         );
         if let Some(want) = reference {
             let got = out.first().context("graph has no output")?.to_plain_array_view::<f32>()?;
@@ -362,13 +380,16 @@ mod serve {
 
     pub fn main(args: Vec<String>) -> Result<()> {
         let mut inputs_path: Option<PathBuf> = None;
-        let mut models: Vec<(String, PathBuf)> = Vec::new();
+        let mut models: Vec<(String, PathBuf, usize)> = Vec::new();
+        let mut threads = 1usize;
         let mut it = args.into_iter();
         while let Some(s) = it.next() {
             if s == "--inputs" {
                 inputs_path = Some(it.next().context("--inputs: expected an npz path")?.into());
+            } else if s == "--threads" {
+                threads = it.next().context("--threads: expected a count")?.parse().context("--threads")?;
             } else if let Some((name, path)) = s.split_once('=') {
-                models.push((name.to_string(), path.into()));
+                models.push((name.to_string(), path.into(), threads));
             } else {
                 bail!("--serve: expected --inputs <npz> and <name>=<model.onnx> arguments, found {s}");
             }
@@ -379,10 +400,11 @@ mod serve {
         let stdout = std::io::stdout();
         let mut out = stdout.lock();
         let mut engines: Vec<(String, Engine)> = Vec::new();
-        for (name, path) in models {
+        for (name, path, threads) in models {
             let t0 = Instant::now();
             let mut engine = Engine::load(&path, shapes)?;
             engine.set_epe(&inputs.epe)?;
+            engine.set_threads(threads)?;
             writeln!(out, "ready {name} {:.1}", t0.elapsed().as_secs_f64() * 1e3)?;
             engines.push((name, engine));
         }

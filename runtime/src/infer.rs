@@ -19,6 +19,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::prelude::*;
 
 /// Length of the `params` output of the `params157` form.
@@ -33,6 +34,10 @@ pub const MAX_PARAMS: usize = 229;
 pub const JOINTS_AUX_OUTPUT: &str = "joints_aux";
 /// Length of the `joints_aux` output.
 pub const N_JOINTS_AUX: usize = 72;
+/// Name of the optional error output: f32 `[1, 1]`, the model's own estimate of this
+/// frame's MPJPE in millimetres (an error head trained on the frozen model,
+/// `models/fish2mesh/train_conf.py`). When present, the pipeline's confidence comes from it.
+pub const ERROR_OUTPUT: &str = "error_mm";
 
 /// The two forms of a shipped graph (`models/edge/edge_f32.onnx`, `edge_int8.onnx`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,6 +120,10 @@ pub enum EngineError {
     UnknownOutput { path: PathBuf, found: usize },
     #[error("{path}: output `joints_aux` has {found} values, expected {expected} (f32 [1, 24, 3])")]
     AuxLen { path: PathBuf, expected: usize, found: usize },
+    #[error("{path}: output `error_mm` has {found} values, expected 1 (f32 [1, 1])")]
+    ErrorLen { path: PathBuf, found: usize },
+    #[error("inference threads: {found}, expected 1..={MAX_THREADS}")]
+    Threads { found: usize },
     #[error("{path}: cannot optimise the graph for input image {h}x{w}: {source:#}")]
     Optimise { path: PathBuf, h: usize, w: usize, source: TractError },
     #[error("epe tensor: expected [1, {tokens}, {dim}] ({} values), found {found} values", tokens * dim)]
@@ -149,7 +158,17 @@ pub struct Engine {
     /// Index of the `joints_aux` output, when the graph has one.
     aux_output: Option<usize>,
     joints_aux: [f32; N_JOINTS_AUX],
+    /// Index of the `error_mm` output, when the graph has one.
+    error_output: Option<usize>,
+    error_mm: f32,
+    /// Who runs tract's kernels for this engine: the calling thread, or a pool
+    /// ([`Engine::set_threads`]).
+    executor: Executor,
+    threads: usize,
 }
+
+/// The most intra-op threads [`Engine::set_threads`] accepts.
+pub const MAX_THREADS: usize = 64;
 
 fn is_nnef(path: &Path) -> bool {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
@@ -197,7 +216,25 @@ impl Engine {
             .iter()
             .position(|o| typed.outlet_label(*o) == Some(JOINTS_AUX_OUTPUT) || typed.node(o.node).name == JOINTS_AUX_OUTPUT)
             .filter(|&i| i > 0);
+        let error_output = typed
+            .output_outlets()
+            .map_err(opt)?
+            .iter()
+            .position(|o| typed.outlet_label(*o) == Some(ERROR_OUTPUT) || typed.node(o.node).name == ERROR_OUTPUT)
+            .filter(|&i| i > 0);
         let optimised = typed.into_optimized().map_err(opt)?;
+        if let Some(i) = error_output {
+            let n: usize = optimised
+                .output_fact(i)
+                .map_err(opt)?
+                .shape
+                .as_concrete()
+                .map(|d| d.iter().product())
+                .unwrap_or(0);
+            if n != 1 {
+                return Err(EngineError::ErrorLen { path, found: n });
+            }
+        }
         if let Some(i) = aux_output {
             let n: usize = optimised
                 .output_fact(i)
@@ -233,7 +270,45 @@ impl Engine {
             n_params: out_len,
             aux_output,
             joints_aux: [0.0; N_JOINTS_AUX],
+            error_output,
+            error_mm: f32::NAN,
+            executor: Executor::SingleThread,
+            threads: 1,
         })
+    }
+
+    /// Run every inference on `n` threads (tract's matmuls, packing and elementwise ops
+    /// split across a private pool; 1: the calling thread alone, the default). Outputs do
+    /// not depend on `n` beyond float summation order within a matmul tile split. The
+    /// pool is made here, once; runs allocate nothing of the project's own, but rayon's
+    /// job dispatch inside tract may.
+    pub fn set_threads(&mut self, n: usize) -> Result<(), EngineError> {
+        if n == 0 || n > MAX_THREADS {
+            return Err(EngineError::Threads { found: n });
+        }
+        self.executor = if n == 1 {
+            Executor::SingleThread
+        } else {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .thread_name(|i| format!("f2m-tract-{i}"))
+                .build()
+                .map_err(|e| EngineError::Run(anyhow::anyhow!("starting {n} inference threads: {e}")))?;
+            Executor::MultiThread(Arc::new(pool))
+        };
+        self.threads = n;
+        Ok(())
+    }
+
+    /// Intra-op threads of every run ([`Engine::set_threads`]).
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// The `error_mm` output of the last run (the model's estimate of this frame's
+    /// MPJPE, mm), when the graph has that output.
+    pub fn error_mm(&self) -> Option<f32> {
+        self.error_output.map(|_| self.error_mm)
     }
 
     pub fn path(&self) -> &Path {
@@ -286,7 +361,13 @@ impl Engine {
             let epe = self.epe.as_ref().ok_or(EngineError::EpeMissing)?;
             inputs.push(epe.clone());
         }
-        let outputs = self.state.run(inputs).map_err(EngineError::Run)?;
+        let state = &mut self.state;
+        let outputs = match &self.executor {
+            Executor::SingleThread => state.run(inputs),
+            // An `Arc` clone: no allocation.
+            pool => multithread_tract_scope(pool.clone(), || state.run(inputs)),
+        }
+        .map_err(EngineError::Run)?;
         let out = outputs
             .first()
             .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no output")))?;
@@ -314,6 +395,17 @@ impl Engine {
                 return Err(EngineError::AuxLen { path: self.path.clone(), expected: N_JOINTS_AUX, found: view.len() });
             }
             self.joints_aux.copy_from_slice(view);
+        }
+        if let Some(i) = self.error_output {
+            let err = outputs
+                .get(i)
+                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `error_mm` output")))?;
+            let arr = err.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
+            let v = arr
+                .as_slice()
+                .and_then(|s| s.first().copied())
+                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`error_mm` is empty or not contiguous")))?;
+            self.error_mm = v;
         }
         Ok(())
     }
@@ -354,5 +446,40 @@ mod tests {
         // Neither there: the preferred path, so the load error names it.
         assert_eq!(pick(GraphForm::Int8, &[]), i);
         assert_eq!(pick(GraphForm::F32, &[]), f);
+    }
+
+    /// Two intra-op threads compute what one does (the fixture edge graph with random
+    /// weights: real attention, matmuls above tract's threading gates); 0 and too many
+    /// threads are refused by value.
+    #[test]
+    fn threads_change_no_output_and_bad_counts_are_refused() {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/random_edge.onnx");
+        let shapes = Shapes { input_h: 128, input_w: 128, epe: Some((1024, 32)) };
+        let mut e = Engine::load(&path, shapes).unwrap();
+        let epe: Vec<f32> = (0..1024 * 32).map(|i| ((i * 7919) % 1000) as f32 / 5000.0 - 0.1).collect();
+        e.set_epe(&epe).unwrap();
+        for (i, v) in e.image_mut().unwrap().iter_mut().enumerate() {
+            *v = ((i * 104_729) % 2001) as f32 / 1000.0 - 1.0;
+        }
+        let mut one = vec![0.0f32; e.n_params()];
+        e.run(&mut one).unwrap();
+        e.set_threads(2).unwrap();
+        assert_eq!(e.threads(), 2);
+        let mut two = vec![0.0f32; e.n_params()];
+        for _ in 0..3 {
+            e.run(&mut two).unwrap();
+        }
+        let scale = one.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let diff = one.iter().zip(&two).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(scale > 0.0 && diff <= 1e-5 * scale, "2 threads differ from 1 by {diff} (scale {scale})");
+        for bad in [0, MAX_THREADS + 1] {
+            let err = e.set_threads(bad).unwrap_err().to_string();
+            assert!(err.contains(&format!("{bad}")) && err.contains("expected 1..=64"), "{err}");
+        }
+        assert_eq!(e.threads(), 2, "a refused count leaves the engine as it was");
+        e.set_threads(1).unwrap();
+        let mut again = vec![0.0f32; e.n_params()];
+        e.run(&mut again).unwrap();
+        assert_eq!(again, one);
     }
 }

@@ -100,7 +100,11 @@ pub struct Pose {
     /// Mean distance, metres, between the decoded joints relative to the pelvis and the
     /// graph's `joints_aux` output; `None` when the graph has no such output.
     pub aux_disagreement_m: Option<f32>,
-    /// [`confidence_from_disagreement`] of `aux_disagreement_m`; `None`: unknown.
+    /// The graph's own estimate of this frame's MPJPE, millimetres (its `error_mm`
+    /// output); `None` when the graph has no error head.
+    pub model_error_mm: Option<f32>,
+    /// [`confidence_from_error`] of `model_error_mm` when the graph has the error head,
+    /// else [`confidence_from_disagreement`] of `aux_disagreement_m`; `None`: unknown.
     pub confidence: Option<f32>,
     pub times: StageTimes,
 }
@@ -113,6 +117,26 @@ pub const CONFIDENCE_SCALE_M: f32 = 0.08;
 /// agreement, strictly decreasing, in `(0, 1]` (`PROTOCOL.md`, "Confidence").
 pub fn confidence_from_disagreement(d_m: f32) -> f32 {
     libm::expf(-d_m.max(0.0) / CONFIDENCE_SCALE_M).clamp(0.0, 1.0)
+}
+
+/// The confidence of a pose from the graph's own estimate `e_mm` of its MPJPE
+/// (millimetres): `exp(-e / 80 mm)`, the same scale as [`confidence_from_disagreement`];
+/// a non-finite estimate is confidence 0 (`PROTOCOL.md`, "Confidence").
+pub fn confidence_from_error(e_mm: f32) -> f32 {
+    if !e_mm.is_finite() {
+        return 0.0;
+    }
+    libm::expf(-(e_mm.max(0.0) / 1000.0) / CONFIDENCE_SCALE_M).clamp(0.0, 1.0)
+}
+
+/// The confidence from both estimates, the error head's `e_mm` and the joint heads'
+/// disagreement `d_m`: [`confidence_from_error`] of their geometric mean
+/// `sqrt(e_mm * d_mm)`. Each alone ranks frames by error less well than the two together
+/// (`docs/model.md`, "Confidence"); the geometric mean keeps millimetres and needs no
+/// weight.
+pub fn confidence_from_estimates(e_mm: f32, d_m: f32) -> f32 {
+    let d_mm = (d_m * 1000.0).max(1e-3);
+    confidence_from_error(libm::sqrtf(e_mm.max(0.0) * d_mm))
 }
 
 impl Default for Pose {
@@ -131,6 +155,7 @@ impl Default for Pose {
             in_view_fraction: 0.0,
             in_view_mask: 0,
             aux_disagreement_m: None,
+            model_error_mm: None,
             confidence: None,
             times: StageTimes::default(),
         }
@@ -208,6 +233,11 @@ impl Pipeline {
 
     pub fn engine(&self) -> &Engine {
         &self.engine
+    }
+
+    /// Intra-op inference threads ([`Engine::set_threads`]; 1, the default: this thread).
+    pub fn set_threads(&mut self, n: usize) -> Result<(), PipelineError> {
+        Ok(self.engine.set_threads(n)?)
     }
 
     /// The engine alone, e.g. to measure what tract costs outside the pipeline's stages.
@@ -339,7 +369,13 @@ impl Pipeline {
             }
             sum / NUM_JOINTS as f32
         });
-        out.confidence = out.aux_disagreement_m.map(confidence_from_disagreement);
+        out.model_error_mm = self.engine.error_mm();
+        out.confidence = match (out.model_error_mm, out.aux_disagreement_m) {
+            (Some(e), Some(d)) => Some(confidence_from_estimates(e, d)),
+            (Some(e), None) => Some(confidence_from_error(e)),
+            (None, Some(d)) => Some(confidence_from_disagreement(d)),
+            (None, None) => None,
+        };
         Ok(())
     }
 
@@ -384,6 +420,7 @@ impl Pipeline {
         out.in_view_mask = 0;
         // The official checkpoint's graph has no `joints_aux`: the confidence is unknown.
         out.aux_disagreement_m = None;
+        out.model_error_mm = None;
         out.confidence = None;
         Ok(())
     }

@@ -5,6 +5,9 @@
 //!   pipeline's confidence must be `exp(-d / 0.08 m)` with `d` the mean distance between
 //!   its pelvis-relative joints and that output, recomputed here from `last_params` (not
 //!   from the engine's copy), and the packet must carry it.
+//! - `replay_linear_err.onnx`: the same plus a third output `error_mm = 500 * |params[72]|`
+//!   as [1, 1]: the confidence must be `exp(-sqrt(error_mm * d_mm) / 80 mm)`, both
+//!   recomputed here from `last_params`.
 //! - `replay_linear.onnx` (no `joints_aux`): the confidence is unknown, and the packet says
 //!   so with `CONFIDENCE_UNKNOWN` (-1), never the in-view fraction.
 //! - Both: the packet's in-view mask is the set of joints whose 2D projection lies inside
@@ -12,7 +15,9 @@
 
 use f2m_runtime::lens;
 use f2m_runtime::link::{Message, Repr, CONFIDENCE_UNKNOWN, MAX_PACKET_LEN};
-use f2m_runtime::pipeline::{confidence_from_disagreement, PipelineBuilder, Pose};
+use f2m_runtime::pipeline::{
+    confidence_from_disagreement, confidence_from_error, confidence_from_estimates, PipelineBuilder, Pose,
+};
 use f2m_runtime::recording::Reader;
 use f2m_runtime::smpl::{BodyModel, JointDecoder};
 
@@ -90,6 +95,46 @@ fn joints_aux_gives_a_confidence_that_follows_the_disagreement() {
     assert_eq!(confidence_from_disagreement(0.0), 1.0);
     assert!((confidence_from_disagreement(0.08) - (-1.0f32).exp()).abs() < 1e-6);
     assert!(confidence_from_disagreement(0.05) > confidence_from_disagreement(0.06));
+}
+
+/// Mean distance (m) between the pose's pelvis-relative joints and `0.01 * params[0..72]`.
+fn fixture_disagreement(pose: &Pose, params: &[f32]) -> f64 {
+    let mut d = 0.0f64;
+    for j in 0..24 {
+        let rel = pose.joints_in_cam_m[j] - pose.joints_in_cam_m[0];
+        let e = [
+            f64::from(rel.x) - 0.01 * f64::from(params[3 * j]),
+            f64::from(rel.y) - 0.01 * f64::from(params[3 * j + 1]),
+            f64::from(rel.z) - 0.01 * f64::from(params[3 * j + 2]),
+        ];
+        d += (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+    }
+    d / 24.0
+}
+
+#[test]
+fn error_head_and_joints_aux_give_the_geometric_mean_confidence() {
+    let mut seen = Vec::new();
+    let n = run("tests/fixtures/replay_linear_err.onnx", |pose, params, aux, packet| {
+        assert!(aux.is_some());
+        let e_mm = 500.0 * f64::from(params[72].abs());
+        let got_e = pose.model_error_mm.expect("the fixture has an error_mm output");
+        assert!((f64::from(got_e) - e_mm).abs() <= 1e-4 * e_mm.max(1.0), "error_mm {got_e} vs {e_mm}");
+        let d_mm = fixture_disagreement(pose, params) * 1000.0;
+        let want = (-(e_mm * d_mm.max(1e-3)).sqrt() / 80.0).exp() as f32;
+        let got = pose.confidence.expect("a confidence");
+        assert!((got - want).abs() < 1e-5, "confidence {got} vs exp(-sqrt({e_mm:.2} * {d_mm:.2}) / 80) = {want}");
+        assert_eq!(packet.confidence, got);
+        seen.push(got);
+    });
+    assert_eq!(n, 4);
+    assert!(seen.windows(2).any(|w| w[0] != w[1]), "the fixture's frames give different confidences: {seen:?}");
+    // The documented functions: 1 at zero error, 1/e at 80 mm, monotone; NaN is 0.
+    assert_eq!(confidence_from_error(0.0), 1.0);
+    assert!((confidence_from_error(80.0) - (-1.0f32).exp()).abs() < 1e-6);
+    assert!(confidence_from_error(50.0) > confidence_from_error(60.0));
+    assert_eq!(confidence_from_error(f32::NAN), 0.0);
+    assert!((confidence_from_estimates(40.0, 0.160) - confidence_from_error(80.0)).abs() < 1e-6);
 }
 
 #[test]

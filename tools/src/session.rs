@@ -40,6 +40,9 @@ pub struct PipelineArgs {
     /// start.
     #[arg(long)]
     pub tables: Option<PathBuf>,
+    /// Inference threads for one frame (tract's intra-op pool; 1: the calling thread).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub threads: u16,
 }
 
 impl PipelineArgs {
@@ -115,6 +118,7 @@ pub fn build_pipeline(
     calib: Calibration,
     calib_name: &str,
     layout: FrameLayout,
+    threads: u16,
 ) -> Result<Built> {
     let decoder = load_decoder(body)?;
     let tables = match tables {
@@ -128,9 +132,10 @@ pub fn build_pipeline(
         decoder,
         tables,
     };
-    let (pipeline, report) = builder
+    let (mut pipeline, report) = builder
         .build(layout)
         .with_context(|| format!("building the pipeline for model {}", model.display()))?;
+    pipeline.set_threads(threads as usize).with_context(|| format!("model {}", model.display()))?;
     Ok(Built { pipeline, report })
 }
 

@@ -163,3 +163,54 @@ def test_bf16_detection_follows_the_cpu_flags(monkeypatch):
     assert not T.native_bf16("cpu")
     monkeypatch.setattr(T, "cpu_flags", lambda: {"avx512f", "avx512_bf16"})
     assert T.native_bf16("cpu")
+
+
+def test_error_head_changes_no_pose_and_exports_error_mm(tmp_path):
+    # The error head reads detached features: adding it (train_conf.py) leaves every pose
+    # output as it was, its gradient never reaches the pose model, and the exported graph
+    # gains a third output `error_mm` = exp(log_err_mm) that onnxruntime reproduces.
+    onnx = pytest.importorskip("onnx")
+    ort = pytest.importorskip("onnxruntime")
+    from models.fish2mesh.export import export_onnx
+    from models.fish2mesh.train_conf import fit, fold_normalisation, spearman
+
+    torch.manual_seed(2)
+    base = build("edge", joint_pool_dim=16).eval()
+    m = build("edge", joint_pool_dim=16, err_head_dim=8).eval()
+    missing = m.load_state_dict(base.state_dict(), strict=False)
+    assert sorted(missing.missing_keys) == sorted(k for k in m.state_dict() if k.startswith("err_head."))
+    x = torch.randn(2, 3, *m.cfg.input_hw)
+    e = m.epe_tensor().detach().expand(2, -1, -1)
+    a, b = base.forward_train(x, e, heat=False), m.forward_train(x, e, heat=False)
+    torch.testing.assert_close(a["params"], b["params"])
+    b["log_err_mm"].sum().backward()
+    assert all(p.grad is None for n, p in m.named_parameters() if not n.startswith("err_head."))
+    assert b["err_in"].shape == (2, m.trunk[0].out_features + 24)
+
+    # fit on a synthetic target the features determine; folding the normalisation keeps
+    # the predictions
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(512, 12)).astype(np.float32)
+    y = np.exp(3.0 + 0.5 * z[:, 0]).astype(np.float32)
+    head = torch.nn.Sequential(torch.nn.Linear(12, 8), torch.nn.GELU(), torch.nn.Linear(8, 1))
+    res, curve = fit(head, z[:384], y[:384], z[384:], y[384:], np.full(128, np.nan, np.float32), 400, 1e-2, 0)
+    head.load_state_dict(res["state"])
+    with torch.no_grad():
+        before = head((torch.from_numpy(z) - res["mu"]) / res["sd"]).view(-1).numpy()
+        fold_normalisation(head, res["mu"], res["sd"])
+        after = head(torch.from_numpy(z)).view(-1).numpy()
+    np.testing.assert_allclose(after, before, rtol=1e-4, atol=1e-4)
+    assert spearman(-after[384:], y[384:]) < -0.9, curve[-1]
+
+    path = str(tmp_path / "m.onnx")
+    export_onnx(m, path)
+    g = onnx.load(path)
+    assert [o.name for o in g.graph.output] == ["params", "joints_aux", "error_mm"]
+    x1, e1 = x[:1], e[:1].contiguous()
+    with torch.no_grad():
+        ref = m(x1, e1)
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    got = sess.run(["params", "joints_aux", "error_mm"], {"image": x1.numpy(), "epe": e1.numpy()})
+    assert got[2].shape == (1, 1) and float(got[2][0, 0]) > 0
+    for r, o in zip(ref, got):
+        np.testing.assert_allclose(o, r.numpy(), rtol=1e-4, atol=1e-5)

@@ -372,7 +372,7 @@ fn eval_recording(a: &Args, rec: &Path, body_path: &Path, acc: &mut Acc, notes: 
     let calib = session::recording_calibration(reader.calibration_toml(), rec)?;
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
     let model = a.pipe.model();
-    let built = session::build_pipeline(&model, body_path, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout)?;
+    let built = session::build_pipeline(&model, body_path, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout, a.pipe.threads)?;
     let mut pipeline = built.pipeline;
     println!("model {} ({}), tables: {}", model.display(), built.report.meta_variant, built.report.tables_from);
     let mut buf = Vec::new();

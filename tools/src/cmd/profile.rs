@@ -326,7 +326,7 @@ fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayo
     models.extend(a.vs.clone());
     let mut runs = Vec::new();
     for m in &models {
-        let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib.clone(), calib_name, layout)?;
+        let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib.clone(), calib_name, layout, a.pipe.threads)?;
         let r = built.report;
         println!(
             "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",

@@ -95,6 +95,7 @@ pub fn run(a: Args) -> Result<()> {
         calib,
         &format!("{} (stored calibration)", a.recording.display()),
         layout,
+        a.pipe.threads,
     )?;
     let mut pipeline = built.pipeline;
     let report = built.report;
