@@ -16,6 +16,11 @@
 //! `--kernels` (implies `--profile`) splits the matmuls by the tract-linalg kernel each one
 //! runs (`OptMatMul [avx2_mmm_i32_8x8]`): which kernel this CPU got is what decides
 //! whether the int8 graph beats the f32 one (`models/edge/MODEL_CARD.md`, "Latency").
+//! `--phases` instead times each stage of a cold load, best of 5 (read + decode the
+//! protobuf, to an inference model, `into_typed` with pinned shapes, `into_decluttered`,
+//! `into_optimized`, `into_runnable` + spawn, the first run) and the same from a tract
+//! NNEF archive of the decluttered graph (written to a temporary file): what a device
+//! start pays, and what a translate-time NNEF saves.
 //! `--threads N` runs tract's kernels on an N-thread pool (`tract-linalg`'s
 //! `multithread-mm`, as `Engine::set_threads`); the CPU column then sums every thread.
 //!
@@ -53,10 +58,11 @@ struct Args {
     profile: bool,
     kernels: bool,
     threads: usize,
+    phases: bool,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false, threads: 1 };
+    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false, threads: 1, phases: false };
     let mut it = std::env::args().skip(1);
     while let Some(s) = it.next() {
         match s.as_str() {
@@ -69,6 +75,7 @@ fn parse_args() -> Result<Args> {
                 a.kernels = true;
             }
             "--rtol" => a.rtol = it.next().context("--rtol: expected a number")?.parse()?,
+            "--phases" => a.phases = true,
             "--threads" => a.threads = it.next().context("--threads: expected a count")?.parse()?,
             "-h" | "--help" => {
                 println!("usage: tract_latency <model.onnx>... [--runs N] [--warmup N] [--check npz] [--rtol R]");
@@ -167,6 +174,84 @@ fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize, ker
     Ok(())
 }
 
+/// Best of 5 cold loads, stage by stage (`--phases`).
+fn phases(path: &Path) -> Result<()> {
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let onnx = tract_onnx::onnx();
+    let nnef = tract_nnef::nnef().with_onnx();
+    let nnef_path = std::env::temp_dir().join(format!("f2m-phases-{}.nnef.tar", std::process::id()));
+    let mut best = [f64::INFINITY; 11];
+    for _ in 0..5 {
+        let mut t = [0.0f64; 11];
+        let t0 = Instant::now();
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        t[0] = ms(t0);
+        let t0 = Instant::now();
+        let proto = onnx.proto_model_for_read(&mut bytes.as_slice())?;
+        t[1] = ms(t0);
+        let t0 = Instant::now();
+        let inf = onnx.model_for_proto_model(&proto)?;
+        t[2] = ms(t0);
+        let t0 = Instant::now();
+        let typed = inf.into_typed()?;
+        t[3] = ms(t0);
+        let t0 = Instant::now();
+        let decl = typed.into_decluttered()?;
+        t[4] = ms(t0);
+        let t0 = Instant::now();
+        let opt = decl.clone().into_optimized()?;
+        t[5] = ms(t0);
+        let t0 = Instant::now();
+        let plan = opt.into_runnable()?;
+        let mut state = plan.spawn()?;
+        t[6] = ms(t0);
+        let inputs = synthetic_inputs(plan.model())?;
+        let t0 = Instant::now();
+        state.run(inputs.clone())?;
+        t[7] = ms(t0);
+        // The translate-time alternative: the decluttered graph as NNEF (uncompressed tar).
+        nnef.write_to_tar(&decl, std::fs::File::create(&nnef_path)?)?;
+        let t0 = Instant::now();
+        let back = nnef.model_for_path(&nnef_path)?;
+        t[8] = ms(t0);
+        let t0 = Instant::now();
+        let opt2 = back.into_optimized()?;
+        t[9] = ms(t0);
+        let t0 = Instant::now();
+        let plan2 = opt2.into_runnable()?;
+        let mut state2 = plan2.spawn()?;
+        state2.run(inputs)?;
+        t[10] = ms(t0);
+        for (b, v) in best.iter_mut().zip(t) {
+            *b = b.min(v);
+        }
+    }
+    let _ = std::fs::remove_file(&nnef_path);
+    let onnx_total: f64 = best[..8].iter().sum();
+    let nnef_total: f64 = best[8..].iter().sum();
+    println!("{} (best of 5, ms):", path.display());
+    for (name, v) in [
+        "ONNX: read file",
+        "ONNX: decode protobuf",
+        "ONNX: to inference model",
+        "ONNX: into_typed",
+        "ONNX: into_decluttered",
+        "into_optimized",
+        "into_runnable + spawn",
+        "first run",
+        "NNEF (decluttered): load",
+        "NNEF: into_optimized",
+        "NNEF: runnable + spawn + first run",
+    ]
+    .iter()
+    .zip(best)
+    {
+        println!("  {name:36} {v:8.1}");
+    }
+    println!("  {:36} {onnx_total:8.1}\n  {:36} {nnef_total:8.1}", "total from ONNX", "total from NNEF");
+    Ok(())
+}
+
 fn main() -> Result<()> {
     if std::env::args().nth(1).as_deref() == Some("--serve") {
         return serve::main(std::env::args().skip(2).collect());
@@ -182,6 +267,12 @@ fn main() -> Result<()> {
         multithread::set_threading_panel_threshold(g);
         multithread::set_threading_element_threshold(g);
         multithread::set_threading_mac_threshold(g);
+    }
+    if a.phases {
+        for path in &a.models {
+            phases(path)?;
+        }
+        return Ok(());
     }
     let mut failed = false;
     for path in &a.models {

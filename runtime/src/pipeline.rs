@@ -500,8 +500,25 @@ fn checked_tables<'a>(
 impl PipelineBuilder {
     pub fn build(self, layout: FrameLayout) -> Result<(Pipeline, BuildReport), PipelineError> {
         let t0 = Instant::now();
+        let meta = ModelMeta::from_onnx(&self.model)
+            .map_err(|e| PipelineError::Setup { path: self.model.clone(), what: e.to_string() })?;
+        self.build_inner(layout, meta, t0)
+    }
+
+    /// [`PipelineBuilder::build`] with the model's metadata already read (by the caller,
+    /// from this builder's `model`, e.g. to pick its tables): the graph is not decoded
+    /// twice at start.
+    pub fn build_with_meta(self, layout: FrameLayout, meta: ModelMeta) -> Result<(Pipeline, BuildReport), PipelineError> {
+        self.build_inner(layout, meta, Instant::now())
+    }
+
+    fn build_inner(
+        self,
+        layout: FrameLayout,
+        meta: ModelMeta,
+        t0: Instant,
+    ) -> Result<(Pipeline, BuildReport), PipelineError> {
         let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
-        let meta = ModelMeta::from_onnx(&self.model).map_err(|e| setup(&self.model, e.to_string()))?;
         let spec = meta.equirect_spec();
         let epe_spec = EpeSpec { equirect: spec, patch_px: meta.patch, bins: meta.epe_bins };
         let tokens = ((meta.input_h / meta.patch) * (meta.input_w / meta.patch)) as usize;

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use f2m_runtime::frame::FrameLayout;
 use f2m_runtime::lens::{self, Calibration};
+use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::pipeline::{BuildReport, Pipeline, PipelineBuilder, TableSource};
 use f2m_runtime::smpl::{BodyModel, JointDecoder};
 use f2m_runtime::table::TableFile;
@@ -32,7 +33,9 @@ pub struct PipelineArgs {
     /// Model (ONNX or tract NNEF); default: the shipped edge model.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// SMPL-layout body model (`.npz`); default: the shipped open body model.
+    /// SMPL-layout body model (`.npz`) or joint decoder blob (`.f2mj`, `f2m smpl blob`);
+    /// default: the shipped open body model (its decoder blob where only joints are
+    /// needed: the same decoder, without inflating the mesh at start).
     #[arg(long)]
     pub body: Option<PathBuf>,
     /// Directory with `remap.f2mt` and `epe.f2mt` for the recording's lens; default: the
@@ -51,6 +54,22 @@ impl PipelineArgs {
     }
     pub fn body(&self) -> PathBuf {
         self.body.clone().unwrap_or_else(default_body)
+    }
+    /// What the joint decoder is read from: `--body`, else the shipped decoder blob
+    /// (`models/body/open_body.f2mj`, made from the shipped `.npz` and checked equal to it
+    /// by `tests/tests/body_blob.rs`), else the shipped `.npz`.
+    pub fn decoder_body(&self) -> PathBuf {
+        match &self.body {
+            Some(b) => b.clone(),
+            None => {
+                let blob = shipped("models/body/open_body.f2mj");
+                if blob.exists() {
+                    blob
+                } else {
+                    default_body()
+                }
+            }
+        }
     }
     /// Why the model is the one it is, when `--model` was not given.
     pub fn model_note(&self) -> Option<String> {
@@ -90,17 +109,22 @@ pub fn recording_calibration(text: &str, recording: &Path) -> Result<Calibration
     lens::file::parse_toml(text, &name, None).with_context(|| format!("{name}: cannot parse"))
 }
 
+/// The joint decoder from a body model (`.npz`) or a decoder blob (`.f2mj`).
 pub fn load_decoder(body: &Path) -> Result<JointDecoder> {
+    if body.extension().is_some_and(|e| e == "f2mj") {
+        let bytes = std::fs::read(body).with_context(|| format!("reading the joint decoder blob {}", body.display()))?;
+        return JointDecoder::from_blob(&bytes)
+            .map_err(|e| anyhow::anyhow!("{}: not a joint decoder blob: {e}", body.display()));
+    }
     let model = BodyModel::load(body).with_context(|| format!("loading the body model {}", body.display()))?;
     Ok(JointDecoder::from_body(&model))
 }
 
 /// Use the shipped `tables` only when they were made for this calibration and this
 /// model; otherwise the pipeline builds its tables at start.
-fn tables_for(tables: &Path, calib: &Calibration, model: &Path) -> Option<PathBuf> {
+fn tables_for(tables: &Path, calib: &Calibration, meta: &ModelMeta) -> Option<PathBuf> {
     let remap = TableFile::open(tables.join("remap.f2mt")).ok()?;
     let epe = TableFile::open(tables.join("epe.f2mt")).ok()?;
-    let meta = f2m_runtime::model::meta::ModelMeta::from_onnx(model).ok()?;
     let ok = remap.header().calibration == calib.fingerprint() && epe.header().model == meta.model_id;
     ok.then(|| tables.to_path_buf())
 }
@@ -121,9 +145,11 @@ pub fn build_pipeline(
     threads: u16,
 ) -> Result<Built> {
     let decoder = load_decoder(body)?;
+    // Read once: the tables' choice needs the model id, the builder the rest.
+    let meta = ModelMeta::from_onnx(model).with_context(|| format!("building the pipeline for model {}", model.display()))?;
     let tables = match tables {
         Some(t) => TableSource::Dir(t.to_path_buf()),
-        None => tables_for(&default_tables(), &calib, model).map_or(TableSource::Build, TableSource::Dir),
+        None => tables_for(&default_tables(), &calib, &meta).map_or(TableSource::Build, TableSource::Dir),
     };
     let builder = PipelineBuilder {
         model: model.to_path_buf(),
@@ -133,7 +159,7 @@ pub fn build_pipeline(
         tables,
     };
     let (mut pipeline, report) = builder
-        .build(layout)
+        .build_with_meta(layout, meta)
         .with_context(|| format!("building the pipeline for model {}", model.display()))?;
     pipeline.set_threads(threads as usize).with_context(|| format!("model {}", model.display()))?;
     Ok(Built { pipeline, report })

@@ -226,7 +226,7 @@ fn from_recording(a: &BvhArgs) -> Result<Vec<Frame>> {
     let calib = session::recording_calibration(reader.calibration_toml(), rec)?;
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
     let model = a.pipe.model();
-    let built = session::build_pipeline(&model, &a.pipe.body(), a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout, a.pipe.threads)?;
+    let built = session::build_pipeline(&model, &a.pipe.decoder_body(), a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout, a.pipe.threads)?;
     let mut pipeline = built.pipeline;
     let mut filter = match a.filter.params(false)? {
         Some(p) => Some(f2m_runtime::filter::PoseFilter::new(p)?),

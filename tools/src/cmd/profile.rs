@@ -321,7 +321,7 @@ pub fn run(a: Args) -> Result<()> {
 
 /// One pipeline per model (`--model`, then `--vs`), for frames of `layout` through `calib`.
 fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayout, n: usize) -> Result<Vec<Run>> {
-    let body = a.pipe.body();
+    let body = a.pipe.decoder_body();
     let mut models = vec![a.pipe.model()];
     models.extend(a.vs.clone());
     let mut runs = Vec::new();

@@ -87,7 +87,7 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("{}: reading frame 0", a.recording.display()))?;
     let layout = first.layout;
     let model = a.pipe.model();
-    let body = a.pipe.body();
+    let body = a.pipe.decoder_body();
     let built = session::build_pipeline(
         &model,
         &body,
