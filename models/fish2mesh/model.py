@@ -71,7 +71,8 @@ class Config:
     # grid features in the heads (0: off).
     joint_pool_dim: int = 0
     # Error head (0: off): an MLP of this width on the heads' features (detached: it never
-    # changes the pose) and the per-joint pooling maps' peaks, regressing the log of the
+    # changes the pose) and the per-joint pooling maps' peak, entropy and soft-argmax
+    # position, regressing the log of the
     # frame's own MPJPE; trained after the pose on the frozen model (`train_conf.py`) and
     # exported as the graph's output `error_mm`, the runtime's confidence (PROTOCOL.md).
     err_head_dim: int = 0
@@ -312,7 +313,7 @@ class Fish2Mesh(nn.Module):
         self.head_cam = nn.Linear(hid, 3)
         self.head_joints = nn.Linear(hid, N_JOINTS * 3) if cfg.aux_joints else None
         if cfg.err_head_dim:
-            n_err = hid + (N_JOINTS if cfg.joint_pool_dim else 0)
+            n_err = hid + (4 * N_JOINTS if cfg.joint_pool_dim else 0)
             self.err_head = nn.Sequential(nn.Linear(n_err, cfg.err_head_dim), nn.GELU(),
                                           nn.Linear(cfg.err_head_dim, 1))
         else:
@@ -414,7 +415,12 @@ class Fish2Mesh(nn.Module):
                 res["pool_uv"] = att.float() @ self.pool_uv  # [B, 24, 2]
         f = self.trunk(feats[0] if len(feats) == 1 else torch.cat(feats, dim=1))
         if self.err_head is not None:
-            z = f.detach() if att is None else torch.cat([f.detach(), att.detach().amax(dim=-1)], dim=1)
+            if att is None:
+                z = f.detach()
+            else:  # per joint: the pooling map's peak and entropy, and where it points (u, v)
+                a = att.detach()
+                ent = -(a * (a + 1e-9).log()).sum(-1)
+                z = torch.cat([f.detach(), a.amax(dim=-1), ent, (a @ self.pool_uv).reshape(b, -1)], dim=1)
             res["err_in"] = z
             res["log_err_mm"] = self.err_head(z).view(-1, 1)  # [B, 1]
         res["params"] = torch.cat([self.head_orient(f), self.head_pose(f), self.head_betas(f), self.head_cam(f)], dim=1)

@@ -117,9 +117,11 @@ def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec, err
                                       "spearman_vs_frame_mpjpe": spearman(head_conf, e.mean(-1)),
                                       "predicted_mpjpe_mm_mean": float(em.mean()), "mpjpe_mm_mean": float(e.mean())}
         if joints_aux is not None:  # the runtime's combination (f2m_runtime::pipeline)
-            est = np.sqrt(em * np.maximum(d * 1000, 1e-3))
-            formula = f"exp(-sqrt(error_mm * d_mm) / {CONFIDENCE_SCALE_M * 1000:g} mm)"
-            source = "error head and joints_aux disagreement (geometric mean)"
+            from .train_conf import HEAD_WEIGHT, combined
+            est = combined(em, d * 1000)
+            formula = (f"exp(-error_mm^{HEAD_WEIGHT:.3g} * d_mm^{1 - HEAD_WEIGHT:.3g} / "
+                       f"{CONFIDENCE_SCALE_M * 1000:g} mm)")
+            source = "error head and joints_aux disagreement (weighted geometric mean)"
         else:
             est, formula, source = em, r["confidence_error_head"]["formula"], "error head (graph output error_mm)"
         conf = np.exp(-(est / 1000) / CONFIDENCE_SCALE_M)

@@ -66,12 +66,18 @@ def features(model: Fish2Mesh, split: Split, idx: np.ndarray, dec: JointDecoder,
     return np.concatenate(zs), np.concatenate(errs), np.concatenate(ds)
 
 
-def combined(pred_mm: np.ndarray, d_mm: np.ndarray) -> np.ndarray:
-    """The runtime's error estimate: the geometric mean of the head's prediction and the
-    two heads' disagreement when both exist (`f2m_runtime::pipeline`), else the head's."""
+# The error head's weight in the runtime's weighted geometric mean
+# (`f2m_runtime::pipeline::CONFIDENCE_HEAD_WEIGHT`).
+HEAD_WEIGHT = 2.0 / 3.0
+
+
+def combined(pred_mm: np.ndarray, d_mm: np.ndarray, w: float = HEAD_WEIGHT) -> np.ndarray:
+    """The runtime's error estimate: the weighted geometric mean `pred^w * d^(1-w)` of the
+    head's prediction and the two heads' disagreement when both exist
+    (`f2m_runtime::pipeline::confidence_from_estimates`), else the head's."""
     if np.isnan(d_mm).any():
         return pred_mm
-    return np.sqrt(pred_mm * np.maximum(d_mm, 1e-3))
+    return np.maximum(pred_mm, 1e-3) ** w * np.maximum(d_mm, 1e-3) ** (1 - w)
 
 
 def fit(head: torch.nn.Module, z: np.ndarray, y: np.ndarray, zv: np.ndarray, yv: np.ndarray, dv: np.ndarray,
@@ -172,6 +178,9 @@ def main(argv=None) -> int:
         pv = model.err_head(torch.from_numpy(zv)).view(-1).numpy()
     r_folded = spearman(-pv, yv)
     r_comb = spearman(-combined(np.exp(pv), dv), yv)
+    # the head's weight in the combination, read on the validation split (the runtime's
+    # constant is the value chosen this way on 2026-12-17)
+    weights = {f"{w:.2f}": spearman(-combined(np.exp(pv), dv, w), yv) for w in (1.0, 0.8, 2 / 3, 0.5)}
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
     ck["config"] = cfg.__dict__
     ck["ema"] = model.state_dict()
@@ -180,7 +189,8 @@ def main(argv=None) -> int:
     summary = {"ckpt": a.ckpt, "train_splits": a.splits, "train_frames": int(len(idx)), "shards": tr.parts,
                "val_split": a.val_split, "val_frames": int(va.n), "err_head_dim": a.dim, "steps": a.steps,
                "val_spearman_head_vs_mpjpe": r_folded,
-               "val_spearman_combined_vs_mpjpe": r_comb, "val_spearman_disagreement_vs_mpjpe": spearman(-dv, yv), "train_mpjpe_mm_mean": float(y.mean()),
+               "val_spearman_combined_vs_mpjpe": r_comb,
+               "val_spearman_by_head_weight": weights, "val_spearman_disagreement_vs_mpjpe": spearman(-dv, yv), "train_mpjpe_mm_mean": float(y.mean()),
                "val_mpjpe_mm_mean": float(yv.mean()), "val_pred_mpjpe_mm_mean": float(np.exp(pv).mean()),
                "feature_seconds": t_feat, "curve": curve[-5:]}
     ck["conf_fit"] = summary

@@ -129,14 +129,19 @@ pub fn confidence_from_error(e_mm: f32) -> f32 {
     libm::expf(-(e_mm.max(0.0) / 1000.0) / CONFIDENCE_SCALE_M).clamp(0.0, 1.0)
 }
 
+/// Weight of the error head in [`confidence_from_estimates`]'s weighted geometric mean
+/// (the disagreement gets `1 - w`): chosen on the validation split, 2/3 ranked frames by
+/// error best there (`docs/model.md`, "Confidence").
+pub const CONFIDENCE_HEAD_WEIGHT: f32 = 2.0 / 3.0;
+
 /// The confidence from both estimates, the error head's `e_mm` and the joint heads'
-/// disagreement `d_m`: [`confidence_from_error`] of their geometric mean
-/// `sqrt(e_mm * d_mm)`. Each alone ranks frames by error less well than the two together
-/// (`docs/model.md`, "Confidence"); the geometric mean keeps millimetres and needs no
-/// weight.
+/// disagreement `d_m`: [`confidence_from_error`] of their weighted geometric mean
+/// `e_mm^w * d_mm^(1 - w)`, `w` = [`CONFIDENCE_HEAD_WEIGHT`]. Each alone ranks frames by
+/// error less well than the two together; the geometric mean keeps millimetres.
 pub fn confidence_from_estimates(e_mm: f32, d_m: f32) -> f32 {
     let d_mm = (d_m * 1000.0).max(1e-3);
-    confidence_from_error(libm::sqrtf(e_mm.max(0.0) * d_mm))
+    let w = CONFIDENCE_HEAD_WEIGHT;
+    confidence_from_error(libm::powf(e_mm.max(1e-3), w) * libm::powf(d_mm, 1.0 - w))
 }
 
 impl Default for Pose {

@@ -6,7 +6,7 @@
 //!   its pelvis-relative joints and that output, recomputed here from `last_params` (not
 //!   from the engine's copy), and the packet must carry it.
 //! - `replay_linear_err.onnx`: the same plus a third output `error_mm = 500 * |params[72]|`
-//!   as [1, 1]: the confidence must be `exp(-sqrt(error_mm * d_mm) / 80 mm)`, both
+//!   as [1, 1]: the confidence must be `exp(-error_mm^(2/3) * d_mm^(1/3) / 80 mm)`, both
 //!   recomputed here from `last_params`.
 //! - `replay_linear.onnx` (no `joints_aux`): the confidence is unknown, and the packet says
 //!   so with `CONFIDENCE_UNKNOWN` (-1), never the in-view fraction.
@@ -121,9 +121,9 @@ fn error_head_and_joints_aux_give_the_geometric_mean_confidence() {
         let got_e = pose.model_error_mm.expect("the fixture has an error_mm output");
         assert!((f64::from(got_e) - e_mm).abs() <= 1e-4 * e_mm.max(1.0), "error_mm {got_e} vs {e_mm}");
         let d_mm = fixture_disagreement(pose, params) * 1000.0;
-        let want = (-(e_mm * d_mm.max(1e-3)).sqrt() / 80.0).exp() as f32;
+        let want = (-(e_mm.max(1e-3).powf(2.0 / 3.0) * d_mm.max(1e-3).powf(1.0 / 3.0)) / 80.0).exp() as f32;
         let got = pose.confidence.expect("a confidence");
-        assert!((got - want).abs() < 1e-5, "confidence {got} vs exp(-sqrt({e_mm:.2} * {d_mm:.2}) / 80) = {want}");
+        assert!((got - want).abs() < 1e-5, "confidence {got} vs exp(-{e_mm:.2}^(2/3) {d_mm:.2}^(1/3) / 80) = {want}");
         assert_eq!(packet.confidence, got);
         seen.push(got);
     });
@@ -134,7 +134,8 @@ fn error_head_and_joints_aux_give_the_geometric_mean_confidence() {
     assert!((confidence_from_error(80.0) - (-1.0f32).exp()).abs() < 1e-6);
     assert!(confidence_from_error(50.0) > confidence_from_error(60.0));
     assert_eq!(confidence_from_error(f32::NAN), 0.0);
-    assert!((confidence_from_estimates(40.0, 0.160) - confidence_from_error(80.0)).abs() < 1e-6);
+    // e^(2/3) d^(1/3): 64 mm and 125 mm give 16 * 5 = 80 mm.
+    assert!((confidence_from_estimates(64.0, 0.125) - confidence_from_error(80.0)).abs() < 1e-5);
 }
 
 #[test]

@@ -185,7 +185,7 @@ def test_error_head_changes_no_pose_and_exports_error_mm(tmp_path):
     torch.testing.assert_close(a["params"], b["params"])
     b["log_err_mm"].sum().backward()
     assert all(p.grad is None for n, p in m.named_parameters() if not n.startswith("err_head."))
-    assert b["err_in"].shape == (2, m.trunk[0].out_features + 24)
+    assert b["err_in"].shape == (2, m.trunk[0].out_features + 4 * 24)
 
     # fit on a synthetic target the features determine; folding the normalisation keeps
     # the predictions
