@@ -302,3 +302,37 @@ fn the_mount_moves_from_frame_to_frame_around_the_subjects() {
     }
     assert!(moved > 1e-5, "the mount never moved");
 }
+
+/// A recording made through a calibration in any accepted format stores one that parses
+/// on its own (the same lens and mount: the same fingerprint) and replays: an OpenCV
+/// fisheye YAML, an OCamCalib file and TOMLs that import them are written as TOML; a
+/// self-contained TOML is kept as given.
+#[test]
+fn every_calibration_format_gives_a_recording_that_replays() {
+    for lens in [
+        "calib/opencv_fisheye_example.yaml",
+        "calib/ocam_example_calib_results.txt",
+        "calib/headset_opencv.toml",
+        "calib/headset_ocam.toml",
+        "calib/kannala_brandt_example.toml",
+    ] {
+        let want = f2m_runtime::lens::Calibration::load(root().join(lens)).unwrap();
+        let out = tmp(&format!("fmt_{}.f2mrec", lens.replace(['/', '.'], "_")));
+        synth(&out, &["--frames", "2", "--lens", lens]);
+        let reader = Reader::open(&out).unwrap();
+        let text = reader.calibration_toml();
+        let got = parse_toml(text, "stored", None).unwrap_or_else(|e| panic!("{lens}: stored calibration: {e}\n{text}"));
+        assert_eq!(got.fingerprint(), want.fingerprint(), "{lens}: stored calibration differs:\n{text}");
+        if lens.ends_with("kannala_brandt_example.toml") {
+            let given = std::fs::read_to_string(root().join(lens)).unwrap();
+            assert_eq!(text, given, "a self-contained TOML is stored as given");
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_f2m"))
+            .current_dir(root())
+            .args(["replay", "--quiet", "--frames", "1"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{lens}: f2m replay failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+}

@@ -105,6 +105,75 @@ pub fn load(path: impl AsRef<Path>) -> Result<Calibration, CalibError> {
     }
 }
 
+/// The calibration as a self-contained TOML file of this module's format (`format = 1`,
+/// every parameter written with the shortest text that reads back to the same `f64`):
+/// what a recording stores when its calibration came from an OpenCV YAML, an OCamCalib
+/// file or a TOML that imports one, so the recording replays on its own.
+/// `parse_toml(&to_toml(c), ..)` gives the same lens, mount and fingerprint.
+pub fn to_toml(c: &Calibration) -> String {
+    use core::fmt::Write;
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", ");
+    let mut out = String::new();
+    let _ = writeln!(out, "# Written by f2m (lens::file::to_toml): model {}.", c.lens.model_name());
+    let _ = writeln!(out, "format = 1\nwidth_px = {}\nheight_px = {}\n\n[lens]", c.width_px, c.height_px);
+    let fov = 2.0 * c.lens.max_theta_rad().to_degrees();
+    match &c.lens {
+        Lens::Equidistant(l) => {
+            let _ = writeln!(
+                out,
+                "model = \"equidistant\"\nf_px = {:?}\ncx_px = {:?}\ncy_px = {:?}\nfov_deg = {fov:?}",
+                l.f_px, l.cx_px, l.cy_px
+            );
+        }
+        Lens::KannalaBrandt(l) => {
+            let _ = writeln!(
+                out,
+                "model = \"kannala_brandt\"\nfx_px = {:?}\nfy_px = {:?}\ncx_px = {:?}\ncy_px = {:?}\nk = [{}]\nfov_deg = {fov:?}",
+                l.fx_px,
+                l.fy_px,
+                l.cx_px,
+                l.cy_px,
+                list(&l.k)
+            );
+        }
+        Lens::Ocam(l) => {
+            // Without `fov_deg` the range is the lens's own (what the image covers); write
+            // it only when the calibration narrowed it (the full range is not a valid
+            // `fov_deg`: it is the limit itself).
+            let own = Ocam::new(&l.ss, &l.invpol, l.xc_row_px, l.yc_col_px, (l.c, l.d, l.e), c.width_px, c.height_px, None)
+                .map(|o| o.max_theta_rad);
+            let fov_line = match own {
+                Ok(t) if t == l.max_theta_rad => String::new(),
+                _ => format!("\nfov_deg = {fov:?}"),
+            };
+            let _ = writeln!(
+                out,
+                "model = \"ocam\"\nss = [{}]\ninvpol = [{}]\nxc = {:?}\nyc = {:?}\nc = {:?}\nd = {:?}\ne = {:?}{fov_line}",
+                list(&l.ss),
+                list(&l.invpol),
+                l.xc_row_px,
+                l.yc_col_px,
+                l.c,
+                l.d,
+                l.e
+            );
+        }
+    }
+    let r = c.cam_from_head.rotation.transpose().to_cols_array_2d(); // rows
+    let t = c.cam_from_head.translation_m;
+    let _ = writeln!(
+        out,
+        "\n[mount]\nrotation = [[{}], [{}], [{}]]\ntranslation_m = [{:?}, {:?}, {:?}]",
+        list(&r[0]),
+        list(&r[1]),
+        list(&r[2]),
+        t.x,
+        t.y,
+        t.z
+    );
+    out
+}
+
 impl Calibration {
     /// [`load`]: any supported calibration file.
     pub fn load(path: impl AsRef<Path>) -> Result<Calibration, CalibError> {

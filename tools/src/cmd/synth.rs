@@ -150,6 +150,12 @@ fn calibration(a: &Args) -> anyhow::Result<(Calibration, String)> {
         }
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        // The recording stores a calibration that parses on its own: the file as given when
+        // it is a self-contained TOML (comments kept), else (an OpenCV YAML, an OCamCalib
+        // file, a TOML importing one) the same calibration written as TOML.
+        let self_contained = matches!(f2m_runtime::lens::file::CalibFormat::sniff(path, &text), f2m_runtime::lens::file::CalibFormat::Toml)
+            && parse_toml(&text, "", None).is_ok_and(|c| c.fingerprint() == calib.fingerprint());
+        let text = if self_contained { text } else { f2m_runtime::lens::file::to_toml(&calib) };
         return Ok((calib, text));
     }
     let default = default_path("calib/default.toml");
