@@ -210,50 +210,26 @@ impl Engine {
             m.into_typed().map_err(opt)?
         };
         let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
-        let aux_output = typed
-            .output_outlets()
-            .map_err(opt)?
-            .iter()
-            .position(|o| typed.outlet_label(*o) == Some(JOINTS_AUX_OUTPUT) || typed.node(o.node).name == JOINTS_AUX_OUTPUT)
-            .filter(|&i| i > 0);
-        let error_output = typed
-            .output_outlets()
-            .map_err(opt)?
-            .iter()
-            .position(|o| typed.outlet_label(*o) == Some(ERROR_OUTPUT) || typed.node(o.node).name == ERROR_OUTPUT)
-            .filter(|&i| i > 0);
+        let outlets = typed.output_outlets().map_err(opt)?;
+        // An optional output, found by name (never the first one, which is `params`).
+        let named = |name: &str| {
+            outlets
+                .iter()
+                .position(|o| typed.outlet_label(*o) == Some(name) || typed.node(o.node).name == name)
+                .filter(|&i| i > 0)
+        };
+        let (aux_output, error_output) = (named(JOINTS_AUX_OUTPUT), named(ERROR_OUTPUT));
         let optimised = typed.into_optimized().map_err(opt)?;
-        if let Some(i) = error_output {
-            let n: usize = optimised
-                .output_fact(i)
-                .map_err(opt)?
-                .shape
-                .as_concrete()
-                .map(|d| d.iter().product())
-                .unwrap_or(0);
-            if n != 1 {
-                return Err(EngineError::ErrorLen { path, found: n });
-            }
+        let len_of = |i: usize| -> Result<usize, EngineError> {
+            Ok(optimised.output_fact(i).map_err(opt)?.shape.as_concrete().map(|d| d.iter().product()).unwrap_or(0))
+        };
+        if let Some(n) = error_output.map(len_of).transpose()?.filter(|&n| n != 1) {
+            return Err(EngineError::ErrorLen { path, found: n });
         }
-        if let Some(i) = aux_output {
-            let n: usize = optimised
-                .output_fact(i)
-                .map_err(opt)?
-                .shape
-                .as_concrete()
-                .map(|d| d.iter().product())
-                .unwrap_or(0);
-            if n != N_JOINTS_AUX {
-                return Err(EngineError::AuxLen { path, expected: N_JOINTS_AUX, found: n });
-            }
+        if let Some(n) = aux_output.map(len_of).transpose()?.filter(|&n| n != N_JOINTS_AUX) {
+            return Err(EngineError::AuxLen { path, expected: N_JOINTS_AUX, found: n });
         }
-        let out_len: usize = optimised
-            .output_fact(0)
-            .map_err(opt)?
-            .shape
-            .as_concrete()
-            .map(|d| d.iter().product())
-            .unwrap_or(0);
+        let out_len = len_of(0)?;
         if !PARAM_LENS.contains(&out_len) {
             return Err(EngineError::UnknownOutput { path, found: out_len });
         }

@@ -138,6 +138,30 @@ fn error_head_and_joints_aux_give_the_geometric_mean_confidence() {
     assert!((confidence_from_estimates(64.0, 0.125) - confidence_from_error(80.0)).abs() < 1e-5);
 }
 
+/// A graph whose `error_mm` is not one value is refused at load, naming the output and
+/// the shape expected.
+#[test]
+fn an_error_output_of_the_wrong_shape_is_refused() {
+    let root = f2m_tests::workspace_root();
+    let rec_path = root.join(RECORDING);
+    let mut reader = Reader::open(&rec_path).unwrap();
+    let calib = lens::file::parse_toml(reader.calibration_toml(), "stored", None).unwrap();
+    let layout = reader.read_meta(0).unwrap().layout;
+    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
+    let builder = PipelineBuilder {
+        model: root.join("tests/fixtures/replay_linear_err_bad.onnx"),
+        calibration: calib,
+        calibration_name: "stored".into(),
+        decoder: JointDecoder::from_body(&body),
+        tables: f2m_runtime::pipeline::TableSource::Build,
+    };
+    let err = builder.build(layout).err().expect("a 2-value error_mm must be refused").to_string();
+    assert!(
+        err.contains("replay_linear_err_bad.onnx") && err.contains("error_mm") && err.contains("has 2 values, expected 1"),
+        "{err}"
+    );
+}
+
 #[test]
 fn without_joints_aux_the_packet_says_unknown() {
     let n = run("tests/fixtures/replay_linear.onnx", |pose, _, aux, packet| {
