@@ -239,9 +239,12 @@ fn export(a: &ExportArgs) -> anyhow::Result<()> {
     let calib_path = a.out.join("calibration.toml");
     fs::write(&calib_path, r.calibration_toml())
         .with_context(|| format!("writing {}", calib_path.display()))?;
+    // The index is written last and renamed into place when every frame is out: an export
+    // that fails or is killed midway leaves no `gt.jsonl` that looks complete.
     let gt_path = a.out.join("gt.jsonl");
+    let gt_partial = partial_path(&gt_path);
     let mut gt_out = BufWriter::new(
-        fs::File::create(&gt_path).with_context(|| format!("creating {}", gt_path.display()))?,
+        fs::File::create(&gt_partial).with_context(|| format!("creating {}", gt_partial.display()))?,
     );
     let n = r.frame_count();
     let (mut buf, mut rgb) = (Vec::new(), Vec::new());
@@ -292,7 +295,10 @@ fn export(a: &ExportArgs) -> anyhow::Result<()> {
     }
     gt_out
         .flush()
-        .with_context(|| format!("writing {}", gt_path.display()))?;
+        .with_context(|| format!("writing {}", gt_partial.display()))?;
+    drop(gt_out);
+    fs::rename(&gt_partial, &gt_path)
+        .with_context(|| format!("renaming {} to {}", gt_partial.display(), gt_path.display()))?;
     println!(
         "exported {written} of {n} frames to {} ({skipped} skipped)",
         a.out.display()
@@ -669,6 +675,7 @@ mod tests {
             out: out.clone(),
         })
         .unwrap();
+        assert!(out.join("gt.jsonl").exists() && !partial_path(&out.join("gt.jsonl")).exists());
         info(&InfoArgs {
             recording: src.clone(),
             quick: false,
