@@ -24,6 +24,7 @@ struct FileConfig {
     pace: Option<bool>,
     slow_ms: Option<u64>,
     threads: Option<u16>,
+    workers: Option<u16>,
     camera: Option<CameraFile>,
     allow_remote_osc: Option<bool>,
     /// The pre-shared link key file (`f2m keygen`).
@@ -145,6 +146,8 @@ pub struct Config {
     pub slow_ms: Option<u64>,
     /// Inference threads for one frame (`Engine::set_threads`).
     pub threads: usize,
+    /// Inference threads on alternating frames (each a fork of the pipeline).
+    pub workers: usize,
     pub camera: CameraConfig,
     /// The smoothing applied to poses before they are sent; `None`: off.
     pub filter: Option<f2m_runtime::filter::FilterParams>,
@@ -320,6 +323,10 @@ impl Partial {
             threads: match cli.threads.or(f.threads).unwrap_or(1) {
                 n @ 1..=64 => n as usize,
                 n => bail!("{name}: threads: {n}, expected 1..=64"),
+            },
+            workers: match cli.workers.or(f.workers).unwrap_or(1) {
+                n @ 1..=16 => n as usize,
+                n => bail!("{name}: workers: {n}, expected 1..=16"),
             },
             camera,
         })

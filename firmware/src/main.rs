@@ -91,6 +91,11 @@ struct Cli {
     /// thread does not speed the edge graph up; large graphs gain.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     threads: Option<u16>,
+    /// Inference threads working on alternating frames, each with its own fork of the
+    /// pipeline (`workers` in the config; default 1). More frames per second when one
+    /// inference is slower than the camera; the latency stays one inference plus a frame.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=16))]
+    workers: Option<u16>,
     /// Status LED as `<gpiochip>:<line>` (e.g. `/dev/gpiochip0:17`): steady while
     /// tracking, 1 Hz blink without camera, 4 Hz on error.
     #[arg(long)]
@@ -319,7 +324,7 @@ fn run() -> Result<()> {
         decoder,
         tables: flash::table_source(&cfg.tables)?,
     };
-    let (mut pipeline, report) = match builder.build(layout).and_then(|(mut p, r)| {
+    let (pipeline, report) = match builder.build(layout).and_then(|(mut p, r)| {
         p.set_threads(cfg.threads)?;
         Ok((p, r))
     }) {
@@ -363,7 +368,8 @@ fn run() -> Result<()> {
         captured: AtomicU32::new(0),
         source_done: AtomicBool::new(false),
     });
-    let (producer, mut consumer) = handoff::channel(handoff::capacity_for(&layout));
+    let capacity = handoff::capacity_for(&layout);
+    let (producer, consumer) = handoff::channel(capacity);
 
     // Capture thread.
     // A recording replayed as fast as possible is lossless (the reader waits for the
@@ -436,9 +442,15 @@ fn run() -> Result<()> {
         None => None,
     };
 
-    // Inference loop (this thread).
-    let mut pose = Pose::default();
+    // Inference: on this thread, or on `workers` threads that each take the newest frame
+    // when free (one inference per core on alternating frames); this thread then sends.
+    let mut frames = if cfg.workers <= 1 {
+        Frames::Inline { consumer, pipeline, pose: Pose::default(), slow_ms: cfg.slow_ms, taken: 0 }
+    } else {
+        Frames::workers(consumer, pipeline, cfg.workers, capacity, layout, cfg.slow_ms)?
+    };
     let mut emitted = 0u64;
+    let mut last_emitted: Option<u64> = None;
     let (mut send_failed, mut pipeline_failed) = (0u64, 0u64);
     let mut last_heartbeat = Instant::now() - Duration::from_secs(10);
     let mut last_state = TrackingState::Tracking;
@@ -472,7 +484,7 @@ fn run() -> Result<()> {
         }
         let now = Instant::now();
         if status_due || now - last_heartbeat >= Duration::from_millis(cfg.heartbeat_ms) {
-            let st = consumer.stats();
+            let st = frames.stats();
             let hb = Message::Heartbeat(Heartbeat {
                 frames_captured: shared.captured.load(Ordering::Relaxed),
                 frames_dropped: (st.stale_dropped as u32)
@@ -496,22 +508,21 @@ fn run() -> Result<()> {
             last_heartbeat = now;
             status_due = false;
         }
-        let taken = match consumer.take(Duration::from_millis(100)) {
-            Ok(Some(t)) => t,
-            Ok(None) => continue,
-            Err(handoff::Closed) => break,
+        let (info, order, res) = match frames.next(&layout, Duration::from_millis(100)) {
+            Next::Frame(info, order, res) => (info, order, res),
+            Next::Idle => continue,
+            Next::Closed => break,
         };
-        let info = taken.info;
-        let res = pipeline.process(&layout, taken.bytes, info.seq, info.ts_capture_ns, &mut pose);
-        if let Some(ms) = cfg.slow_ms {
-            std::thread::sleep(Duration::from_millis(ms));
-        }
-        if let Err(e) = res {
-            pipeline_failed += 1;
-            eprintln!("fish2meshd: frame {}: {e}", info.seq);
-            continue;
-        }
-        let mut packet = pipeline.link_packet(&pose);
+        let mut packet = match res {
+            Ok(p) => p,
+            Err(e) => {
+                pipeline_failed += 1;
+                eprintln!("fish2meshd: frame {}: {e}", info.seq);
+                continue;
+            }
+        };
+        debug_assert!(last_emitted.is_none_or(|last| order > last), "poses are handed out in take order");
+        last_emitted = Some(order);
         if let Some(f) = filter.as_mut() {
             f.apply_link_pose(&mut packet);
         }
@@ -534,18 +545,18 @@ fn run() -> Result<()> {
             eprintln!(
                 "pose seq {} head-frame pelvis ({:+.3} {:+.3} {:+.3}) capture->emit {} us",
                 info.seq,
-                pose.joints_in_head_m[0].x,
-                pose.joints_in_head_m[0].y,
-                pose.joints_in_head_m[0].z,
+                packet.joints_in_head_m[0][0],
+                packet.joints_in_head_m[0][1],
+                packet.joints_in_head_m[0][2],
                 lat_us
             );
         }
     }
     STOP.store(true, Ordering::SeqCst);
-    consumer.close();
+    frames.close();
     let src_stats = capture.join().map_err(|_| anyhow::anyhow!("the capture thread panicked"))?;
     // Final status, then flush everything handed to the link.
-    let st = consumer.stats();
+    let st = frames.stats();
     let final_status = Message::Status(Status {
         state: state_of(shared.state.load(Ordering::Relaxed)),
         code: 0,
@@ -601,4 +612,170 @@ fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
         .and_then(|l| l.request(linux_embedded_hal::gpio_cdev::LineRequestFlags::OUTPUT, 0, "fish2meshd"))
         .with_context(|| format!("--led: requesting line {line} as an output"))?;
     linux_embedded_hal::CdevPin::new(handle).context("--led: line info")
+}
+
+/// What the send loop gets next: a frame's result, nothing yet, or the end.
+enum Next {
+    /// A frame's info, the order it was taken in (counting from 0), its pose or error.
+    Frame(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>),
+    Idle,
+    Closed,
+}
+
+/// Where the send loop's poses come from: inference on this thread (`workers = 1`), or
+/// `workers` inference threads, each with its own fork of the pipeline (the same graph,
+/// its own state), taking the newest frame from the handoff when free and copying it out
+/// into its own buffer (allocated once), so capture never waits and latency stays one
+/// inference plus at most one frame.
+enum Frames {
+    Inline {
+        consumer: handoff::Consumer,
+        pipeline: f2m_runtime::pipeline::Pipeline,
+        pose: Pose,
+        slow_ms: Option<u64>,
+        taken: u64,
+    },
+    Workers {
+        /// The handoff's consumer and how many frames were taken from it.
+        consumer: Arc<std::sync::Mutex<(handoff::Consumer, u64)>>,
+        results: std::sync::mpsc::Receiver<(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>)>,
+        threads: Vec<std::thread::JoinHandle<()>>,
+        /// Results that came before an earlier-taken frame's (at most one per worker;
+        /// capacity reserved at start), and the order of the next one to hand out.
+        pending: Vec<(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>)>,
+        next_order: u64,
+    },
+}
+
+impl Frames {
+    fn workers(
+        consumer: handoff::Consumer,
+        pipeline: f2m_runtime::pipeline::Pipeline,
+        workers: usize,
+        capacity: usize,
+        layout: f2m_runtime::frame::FrameLayout,
+        slow_ms: Option<u64>,
+    ) -> Result<Frames> {
+        let consumer = Arc::new(std::sync::Mutex::new((consumer, 0u64)));
+        // Bounded: a worker whose result is not yet sent waits (no queue grows).
+        let (tx, results) = std::sync::mpsc::sync_channel(workers);
+        let mut pipelines = Vec::with_capacity(workers);
+        for _ in 1..workers {
+            pipelines.push(pipeline.fork().context("starting an inference worker")?);
+        }
+        pipelines.push(pipeline);
+        let mut threads = Vec::with_capacity(workers);
+        for (i, mut p) in pipelines.into_iter().enumerate() {
+            let (consumer, tx) = (consumer.clone(), tx.clone());
+            let t = std::thread::Builder::new()
+                .name(format!("infer-{i}"))
+                .spawn(move || {
+                    let mut buf = vec![0u8; capacity];
+                    let mut pose = Pose::default();
+                    while !STOP.load(Ordering::SeqCst) {
+                        let (info, order, len) = {
+                            let Ok(mut guard) = consumer.lock() else { break };
+                            let (c, taken) = &mut *guard;
+                            match c.take(Duration::from_millis(100)) {
+                                Ok(Some(t)) => {
+                                    let n = t.bytes.len().min(buf.len());
+                                    buf[..n].copy_from_slice(&t.bytes[..n]);
+                                    let order = *taken;
+                                    *taken += 1;
+                                    (t.info, order, n)
+                                }
+                                Ok(None) => continue,
+                                Err(handoff::Closed) => break,
+                            }
+                        };
+                        let res = p.process(&layout, &buf[..len], info.seq, info.ts_capture_ns, &mut pose);
+                        if let Some(ms) = slow_ms {
+                            std::thread::sleep(Duration::from_millis(ms));
+                        }
+                        let out = res.map(|()| p.link_packet(&pose)).map_err(|e| e.to_string());
+                        if tx.send((info, order, out)).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .context("starting an inference thread")?;
+            threads.push(t);
+        }
+        Ok(Frames::Workers { consumer, results, threads, pending: Vec::with_capacity(workers), next_order: 0 })
+    }
+
+    fn next(&mut self, layout: &f2m_runtime::frame::FrameLayout, timeout: Duration) -> Next {
+        match self {
+            Frames::Inline { consumer, pipeline, pose, slow_ms, taken: n_taken } => {
+                let taken = match consumer.take(timeout) {
+                    Ok(Some(t)) => t,
+                    Ok(None) => return Next::Idle,
+                    Err(handoff::Closed) => return Next::Closed,
+                };
+                let info = taken.info;
+                let res = pipeline.process(layout, taken.bytes, info.seq, info.ts_capture_ns, pose);
+                if let Some(ms) = *slow_ms {
+                    std::thread::sleep(Duration::from_millis(ms));
+                }
+                let order = *n_taken;
+                *n_taken += 1;
+                Next::Frame(info, order, res.map(|()| pipeline.link_packet(pose)).map_err(|e| e.to_string()))
+            }
+            // Handed out in the order the frames were taken: a worker that finishes first
+            // waits here for the one that took the earlier frame (every taken frame gives
+            // a result, a pose or an error), so nothing is dropped for being late.
+            Frames::Workers { results, pending, next_order, .. } => {
+                let until = Instant::now() + timeout;
+                loop {
+                    if let Some(i) = pending.iter().position(|p| p.1 == *next_order) {
+                        let (info, order, res) = pending.swap_remove(i);
+                        *next_order += 1;
+                        return Next::Frame(info, order, res);
+                    }
+                    match results.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                        Ok(r) if r.1 == *next_order => {
+                            *next_order += 1;
+                            return Next::Frame(r.0, r.1, r.2);
+                        }
+                        Ok(r) => pending.push(r),
+                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => return Next::Idle,
+                        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Next::Closed,
+                    }
+                }
+            }
+        }
+    }
+
+    fn stats(&self) -> handoff::MailboxStats {
+        match self {
+            Frames::Inline { consumer, .. } => consumer.stats(),
+            Frames::Workers { consumer, .. } => match consumer.lock() {
+                Ok(c) => c.0.stats(),
+                Err(p) => p.into_inner().0.stats(),
+            },
+        }
+    }
+
+    /// Close the handoff (capture's publish then fails with `Closed`) and join the
+    /// workers (each ends at its next take, or when its result cannot be sent).
+    fn close(&mut self) {
+        match self {
+            Frames::Inline { consumer, .. } => consumer.close(),
+            Frames::Workers { consumer, results, threads, .. } => {
+                match consumer.lock() {
+                    Ok(c) => c.0.close(),
+                    Err(p) => p.into_inner().0.close(),
+                }
+                // Unblock workers waiting to send.
+                while results.try_recv().is_ok() {}
+                for t in threads.drain(..) {
+                    while !t.is_finished() {
+                        while results.try_recv().is_ok() {}
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    let _ = t.join();
+                }
+            }
+        }
+    }
 }

@@ -172,6 +172,31 @@ fn slow_inference_drops_stale_frames_and_keeps_latency_bounded() {
     eprintln!("{}", stderr.lines().last().unwrap_or(""));
 }
 
+#[test]
+fn workers_share_the_frames_and_send_every_pose_in_capture_order() {
+    // Two inference threads on alternating frames of a recording replayed as fast as it
+    // can go (lossless): every frame's pose arrives, in the order the frames were taken
+    // (capture time strictly increasing), each identical in kind to a one-worker pose.
+    let mut rx = UdpReceiver::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().port();
+    let out = daemon(port, &["--loop", "--frames", "16", "--no-pace", "--workers", "2"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "fish2meshd --workers 2 failed: {stderr}");
+    let r = drain(&mut rx, |r| r.poses.len() >= 16 && r.status >= 2, Duration::from_secs(10));
+    assert_eq!(r.poses.len(), 16, "{stderr}");
+    assert_eq!(summary_count(&stderr, "poses"), Some(16), "{stderr}");
+    assert_eq!(summary_count(&stderr, "stale dropped"), Some(0), "a lossless replay drops nothing: {stderr}");
+    assert_eq!(summary_count(&stderr, "pipeline errors"), Some(0), "{stderr}");
+    for w in r.poses.windows(2) {
+        assert!(w[1].ts_capture_ns > w[0].ts_capture_ns, "poses out of capture order: {} then {}", w[0].ts_capture_ns, w[1].ts_capture_ns);
+    }
+    assert!(r.poses.iter().all(|p| p.joints_in_head_m.iter().flatten().all(|v| v.is_finite())));
+    // And a worker count out of range is refused by value.
+    let bad = daemon(port, &["--workers", "0"]).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("workers"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
+
 /// A fresh owner-only key file in a directory of its own.
 fn key_file(name: &str) -> (PathBuf, f2m_runtime::link::LinkKey) {
     let dir = std::env::temp_dir().join(format!("f2m-daemon-{}-{name}", std::process::id()));

@@ -276,6 +276,28 @@ impl Engine {
         Ok(())
     }
 
+    /// A second engine on the same optimised graph (shared, not reloaded): its own state
+    /// and input tensor, the same EPE input and thread setting.
+    pub fn fork(&self) -> Result<Engine, EngineError> {
+        let (h, w) = (self.shapes.input_h, self.shapes.input_w);
+        let opt = |e: TractError| EngineError::Optimise { path: self.path.clone(), h, w, source: e };
+        Ok(Engine {
+            path: self.path.clone(),
+            plan: self.plan.clone(),
+            state: self.plan.spawn().map_err(opt)?,
+            image: Arc::new(Tensor::zero::<f32>(&[1, 3, h, w]).map_err(opt)?),
+            epe: self.epe.clone(),
+            shapes: self.shapes,
+            n_params: self.n_params,
+            aux_output: self.aux_output,
+            joints_aux: [0.0; N_JOINTS_AUX],
+            error_output: self.error_output,
+            error_mm: f32::NAN,
+            executor: self.executor.clone(),
+            threads: self.threads,
+        })
+    }
+
     /// Intra-op threads of every run ([`Engine::set_threads`]).
     pub fn threads(&self) -> usize {
         self.threads

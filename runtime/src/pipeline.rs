@@ -35,6 +35,7 @@ use crate::table::{Table, TableFile, TableKind};
 
 /// Remap entries owned by the pipeline: copied from a table file at start, built for a
 /// calibration, or borrowed from flash (`include_bytes!`).
+#[derive(Clone, Debug)]
 pub enum RemapEntries {
     Owned(Vec<RemapEntry>),
     Static(&'static [RemapEntry]),
@@ -238,6 +239,24 @@ impl Pipeline {
 
     pub fn engine(&self) -> &Engine {
         &self.engine
+    }
+
+    /// A second pipeline for another thread: the same optimised graph (shared, not
+    /// reloaded) with its own state and buffers, the same tables, decoder and calibration.
+    /// What one inference per core on alternating frames runs on (`fish2meshd --workers`).
+    pub fn fork(&self) -> Result<Pipeline, PipelineError> {
+        Ok(Pipeline {
+            engine: self.engine.fork()?,
+            remapper: self.remapper.clone(),
+            decoder: self.decoder.clone(),
+            calib: self.calib.clone(),
+            head_from_cam: self.head_from_cam,
+            output: self.output,
+            n_params: self.n_params,
+            params: [0.0; MAX_PARAMS],
+            frames: [Affine3A::IDENTITY; NUM_JOINTS],
+            joints_body_m: [Vec3::ZERO; NUM_JOINTS],
+        })
     }
 
     /// Intra-op inference threads ([`Engine::set_threads`]; 1, the default: this thread).

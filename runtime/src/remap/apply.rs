@@ -57,6 +57,7 @@ pub enum FrameError {
 }
 
 /// A remap table bound to one frame layout, with its decode buffer.
+#[derive(Clone)]
 pub struct Remapper<E> {
     table: RemapTable<E>,
     layout: FrameLayout,
