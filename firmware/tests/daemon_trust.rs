@@ -10,8 +10,24 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// A staged directory, removed when the test is done with it.
+struct Staged(PathBuf);
+
+impl std::ops::Deref for Staged {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// The shipped artefacts and their signatures, copied into a fresh directory.
-fn stage(name: &str) -> PathBuf {
+fn stage(name: &str) -> Staged {
     let dir = std::env::temp_dir().join(format!("f2m-trust-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(dir.join("tables")).unwrap();
@@ -27,7 +43,7 @@ fn stage(name: &str) -> PathBuf {
     copy("models/body/open_body.f2mj", &dir.join("open_body.f2mj"));
     copy("calib/default.toml", &dir.join("default.toml"));
     copy("firmware/fish2meshd.example.toml", &dir.join("fish2meshd.example.toml"));
-    dir
+    Staged(dir)
 }
 
 fn run(dir: &Path, extra: &[&str]) -> Output {
