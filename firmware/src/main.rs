@@ -87,8 +87,8 @@ struct Cli {
     #[arg(long)]
     slow_ms: Option<u64>,
     /// Inference threads for one frame (tract's intra-op pool; `threads` in the config).
-    /// Default 1: on the 2-core hosts measured (docs/performance.md, "Threads") a second
-    /// thread does not speed the edge graph up; large graphs gain.
+    /// Default 1: on the 2-core host measured (docs/firmware.md, "Threads and cold start")
+    /// a second thread does not speed the edge graph up; large graphs gain.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     threads: Option<u16>,
     /// Inference threads working on alternating frames, each with its own fork of the
@@ -445,12 +445,11 @@ fn run() -> Result<()> {
     // Inference: on this thread, or on `workers` threads that each take the newest frame
     // when free (one inference per core on alternating frames); this thread then sends.
     let mut frames = if cfg.workers <= 1 {
-        Frames::Inline { consumer, pipeline, pose: Pose::default(), slow_ms: cfg.slow_ms, taken: 0 }
+        Frames::Inline { consumer, pipeline, pose: Pose::default(), slow_ms: cfg.slow_ms }
     } else {
         Frames::workers(consumer, pipeline, cfg.workers, capacity, layout, cfg.slow_ms)?
     };
     let mut emitted = 0u64;
-    let mut last_emitted: Option<u64> = None;
     let (mut send_failed, mut pipeline_failed) = (0u64, 0u64);
     let mut last_heartbeat = Instant::now() - Duration::from_secs(10);
     let mut last_state = TrackingState::Tracking;
@@ -508,8 +507,8 @@ fn run() -> Result<()> {
             last_heartbeat = now;
             status_due = false;
         }
-        let (info, order, res) = match frames.next(&layout, Duration::from_millis(100)) {
-            Next::Frame(info, order, res) => (info, order, res),
+        let (info, res) = match frames.next(&layout, Duration::from_millis(100)) {
+            Next::Frame(info, res) => (info, res),
             Next::Idle => continue,
             Next::Closed => break,
         };
@@ -521,8 +520,6 @@ fn run() -> Result<()> {
                 continue;
             }
         };
-        debug_assert!(last_emitted.is_none_or(|last| order > last), "poses are handed out in take order");
-        last_emitted = Some(order);
         if let Some(f) = filter.as_mut() {
             f.apply_link_pose(&mut packet);
         }
@@ -616,8 +613,8 @@ fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
 
 /// What the send loop gets next: a frame's result, nothing yet, or the end.
 enum Next {
-    /// A frame's info, the order it was taken in (counting from 0), its pose or error.
-    Frame(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>),
+    /// A frame's info and its pose or error, in the order the frames were taken.
+    Frame(FrameInfo, Result<f2m_runtime::link::Pose, String>),
     Idle,
     Closed,
 }
@@ -633,7 +630,6 @@ enum Frames {
         pipeline: f2m_runtime::pipeline::Pipeline,
         pose: Pose,
         slow_ms: Option<u64>,
-        taken: u64,
     },
     Workers {
         /// The handoff's consumer and how many frames were taken from it.
@@ -706,7 +702,7 @@ impl Frames {
 
     fn next(&mut self, layout: &f2m_runtime::frame::FrameLayout, timeout: Duration) -> Next {
         match self {
-            Frames::Inline { consumer, pipeline, pose, slow_ms, taken: n_taken } => {
+            Frames::Inline { consumer, pipeline, pose, slow_ms } => {
                 let taken = match consumer.take(timeout) {
                     Ok(Some(t)) => t,
                     Ok(None) => return Next::Idle,
@@ -717,9 +713,7 @@ impl Frames {
                 if let Some(ms) = *slow_ms {
                     std::thread::sleep(Duration::from_millis(ms));
                 }
-                let order = *n_taken;
-                *n_taken += 1;
-                Next::Frame(info, order, res.map(|()| pipeline.link_packet(pose)).map_err(|e| e.to_string()))
+                Next::Frame(info, res.map(|()| pipeline.link_packet(pose)).map_err(|e| e.to_string()))
             }
             // Handed out in the order the frames were taken: a worker that finishes first
             // waits here for the one that took the earlier frame (every taken frame gives
@@ -728,14 +722,14 @@ impl Frames {
                 let until = Instant::now() + timeout;
                 loop {
                     if let Some(i) = pending.iter().position(|p| p.1 == *next_order) {
-                        let (info, order, res) = pending.swap_remove(i);
+                        let (info, _, res) = pending.swap_remove(i);
                         *next_order += 1;
-                        return Next::Frame(info, order, res);
+                        return Next::Frame(info, res);
                     }
                     match results.recv_timeout(until.saturating_duration_since(Instant::now())) {
                         Ok(r) if r.1 == *next_order => {
                             *next_order += 1;
-                            return Next::Frame(r.0, r.1, r.2);
+                            return Next::Frame(r.0, r.2);
                         }
                         Ok(r) => pending.push(r),
                         Err(std::sync::mpsc::RecvTimeoutError::Timeout) => return Next::Idle,
