@@ -27,15 +27,8 @@ import torch
 from .body import JointDecoder, load_body_npz
 from .export import load_ckpt
 from .model import Fish2Mesh, config_with, set_fused
+from .report import spearman  # noqa: F401 (also this module's, for its callers)
 from .train import Split, decode
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    ra = np.argsort(np.argsort(a)).astype(np.float64)
-    rb = np.argsort(np.argsort(b)).astype(np.float64)
-    ra -= ra.mean()
-    rb -= rb.mean()
-    return float((ra * rb).sum() / np.sqrt((ra * ra).sum() * (rb * rb).sum()))
 
 
 @torch.no_grad()

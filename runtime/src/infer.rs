@@ -382,28 +382,17 @@ impl Engine {
         }
         params.copy_from_slice(view);
         if let Some(i) = self.aux_output {
-            let aux = outputs
-                .get(i)
-                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `joints_aux` output")))?;
-            let arr = aux.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
-            let view = arr
-                .as_slice()
-                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`joints_aux` is not contiguous")))?;
+            let view = output_slice(&outputs, i, JOINTS_AUX_OUTPUT)?;
             if view.len() != N_JOINTS_AUX {
                 return Err(EngineError::AuxLen { path: self.path.clone(), expected: N_JOINTS_AUX, found: view.len() });
             }
             self.joints_aux.copy_from_slice(view);
         }
         if let Some(i) = self.error_output {
-            let err = outputs
-                .get(i)
-                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `error_mm` output")))?;
-            let arr = err.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
-            let v = arr
-                .as_slice()
-                .and_then(|s| s.first().copied())
-                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`error_mm` is empty or not contiguous")))?;
-            self.error_mm = v;
+            let view = output_slice(&outputs, i, ERROR_OUTPUT)?;
+            self.error_mm = *view
+                .first()
+                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`{ERROR_OUTPUT}` is empty")))?;
         }
         Ok(())
     }
@@ -420,6 +409,17 @@ impl Engine {
         w.finish().map_err(|e| err(e.into()))?;
         Ok(())
     }
+}
+
+/// Output `i` (named `name` in messages) as a contiguous f32 slice.
+fn output_slice<'a>(outputs: &'a TVec<TValue>, i: usize, name: &str) -> Result<&'a [f32], EngineError> {
+    let t = outputs
+        .get(i)
+        .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `{name}` output")))?;
+    t.to_plain_array_view::<f32>()
+        .map_err(EngineError::Run)?
+        .to_slice()
+        .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`{name}` is not contiguous")))
 }
 
 fn flate2_writer(file: std::fs::File) -> flate2::write::GzEncoder<std::fs::File> {
