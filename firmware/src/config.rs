@@ -3,75 +3,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
-use serde::Deserialize;
+use anyhow::{bail, Result};
 
 use crate::link::LinkSpec;
 use f2m_runtime::capture::SourceSpec;
+use f2m_runtime::config_file::FileConfig;
 use crate::Cli;
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct FileConfig {
-    source: Option<String>,
-    link: Option<String>,
-    model: Option<PathBuf>,
-    calib: Option<PathBuf>,
-    body: Option<String>,
-    tables: Option<String>,
-    frames: Option<u64>,
-    heartbeat_ms: Option<u64>,
-    pace: Option<bool>,
-    slow_ms: Option<u64>,
-    threads: Option<u16>,
-    workers: Option<u16>,
-    camera: Option<CameraFile>,
-    allow_remote_osc: Option<bool>,
-    /// The pre-shared link key file (`f2m keygen`).
-    key: Option<PathBuf>,
-    /// Send the joints link unsealed (bring-up only).
-    plaintext: Option<bool>,
-    filter: Option<FilterFile>,
-    vrchat: Option<VrChatFile>,
-    vmc: Option<VmcFile>,
-}
-
-/// `[filter]`: the One Euro filter (`f2m_runtime::filter`) on the joints and rotations
-/// sent; on by default for the OSC links, off for the project's own link.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct FilterFile {
-    enabled: Option<bool>,
-    joints_min_cutoff_hz: Option<f32>,
-    joints_beta: Option<f32>,
-    rotations_min_cutoff_hz: Option<f32>,
-    rotations_beta: Option<f32>,
-    d_cutoff_hz: Option<f32>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct VrChatFile {
-    /// `part=N,...` (`f2m_runtime::link::avatar::TrackerMap::parse`).
-    trackers: Option<String>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct VmcFile {
-    root_height_m: Option<f32>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraFile {
-    format: Option<String>,
-    width_px: Option<u32>,
-    height_px: Option<u32>,
-    fps: Option<u32>,
-    buffers: Option<u32>,
-    timeout_ms: Option<u64>,
-}
 
 /// Where the joint decoder comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -183,10 +120,7 @@ pub struct Partial {
 impl Config {
     pub fn load(path: Option<&Path>) -> Result<Partial> {
         let file = match path {
-            Some(p) => {
-                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-                toml::from_str(&text).with_context(|| format!("{}: invalid configuration", p.display()))?
-            }
+            Some(p) => FileConfig::read(p)?,
             None => FileConfig::default(),
         };
         Ok(Partial { file, path: path.map(Path::to_path_buf) })

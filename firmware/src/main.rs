@@ -343,10 +343,11 @@ fn run() -> Result<()> {
         }
     };
     eprintln!(
-        "fish2meshd: {} -> model {} ({}, {}x{}), tables {}, ready in {:.0} ms",
+        "fish2meshd: {} -> model {} ({}, id {:016x}, {}x{}), tables {}, ready in {:.0} ms",
         source.describe(),
         cfg.model.display(),
         report.meta_variant,
+        report.model_id,
         report.input_hw.1,
         report.input_hw.0,
         report.tables_from,

@@ -1,5 +1,5 @@
 //! cargo-fuzz target: `f2m_runtime::fuzzing::secure_open` (the same body runs on the stable
-//! toolchain in `tests/tests/parsers_mutate.rs`). `cargo +nightly fuzz run secure_open`.
+//! toolchain in `tests/tests/parsers_mutate.rs`). `fuzz/run secure_open`.
 #![no_main]
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| f2m_runtime::fuzzing::secure_open(data));

@@ -36,6 +36,8 @@ pub mod smpl;
 pub mod table;
 
 #[cfg(feature = "std")]
+pub mod config_file;
+#[cfg(feature = "std")]
 pub mod metrics;
 #[cfg(feature = "std")]
 pub mod recording;

@@ -22,10 +22,11 @@
 /// - Graph inputs `image` f32 `[1, 3, H, W]` and (for `sphere` and `learned2d`) `epe` f32
 ///   `[1, T, C]`, output `params` f32 `[1, N]` (N = 157 or 229 by `fish2mesh.output`),
 ///   with `T = (H/p) (W/p)`.
-/// - [`ModelMeta::model_id`] is FNV-1a 64 over `"f2m.model.v1"`, then for each of the
+/// - [`ModelMeta::input_id`] (what tables are bound to) is FNV-1a 64 over `"f2m.model.v1"`, then for each of the
 ///   eight keys above in that order `key 0x00 value 0x00`, then for each optional key
 ///   that is present, in the order above, `key 0x00 value 0x00`, then the table's dims
 ///   (u64 LE each) and its f32 values (LE bytes). Tables made for the model carry it.
+/// - [`ModelMeta::model_id`] covers the weights as well: see `graph_digest`.
 #[cfg(feature = "model")]
 pub mod meta {
     use std::path::{Path, PathBuf};
@@ -136,6 +137,12 @@ pub mod meta {
         pub outputs: Vec<IoSpec>,
         /// All `metadata_props`, in file order.
         pub metadata: Vec<(String, String)>,
+        /// The input contract's id: the metadata and the learned EPE table, i.e. what the
+        /// remap and EPE tables depend on (the f32 and int8 forms of one model share it).
+        /// Tables made for the model carry it.
+        pub input_id: u64,
+        /// The model's id: the input contract plus every weight and node of the graph
+        /// (SHA-256, first 8 bytes). Two files with one `model_id` run the same network.
         pub model_id: u64,
     }
 
@@ -219,6 +226,103 @@ pub mod meta {
             .map(|d| d.map_or("?".into(), |n| n.to_string()))
             .collect();
         format!("[{}]", parts.join(", "))
+    }
+
+    /// [`ModelMeta::model_id`]: SHA-256 over `"f2m.model.v2\0"`, the input id (u64 LE),
+    /// then every initializer (name, dims, data type, all data fields) and every node (op
+    /// type, domain, name, inputs, outputs, attributes with their tensors) in file order;
+    /// the first 8 bytes, big endian.
+    fn graph_digest(input_id: u64, graph: &pb::GraphProto) -> u64 {
+        use sha2::{Digest, Sha256};
+        fn text(h: &mut Sha256, s: &[u8]) {
+            h.update((s.len() as u64).to_le_bytes());
+            h.update(s);
+        }
+        fn tensor(h: &mut Sha256, t: &pb::TensorProto) {
+            text(h, t.name.as_bytes());
+            h.update((t.dims.len() as u64).to_le_bytes());
+            for d in &t.dims {
+                h.update(d.to_le_bytes());
+            }
+            h.update(t.data_type.to_le_bytes());
+            text(h, &t.raw_data);
+            h.update((t.float_data.len() as u64).to_le_bytes());
+            for x in &t.float_data {
+                h.update(x.to_le_bytes());
+            }
+            h.update((t.int32_data.len() as u64).to_le_bytes());
+            for x in &t.int32_data {
+                h.update(x.to_le_bytes());
+            }
+            h.update((t.int64_data.len() as u64).to_le_bytes());
+            for x in &t.int64_data {
+                h.update(x.to_le_bytes());
+            }
+            h.update((t.double_data.len() as u64).to_le_bytes());
+            for x in &t.double_data {
+                h.update(x.to_le_bytes());
+            }
+            h.update((t.uint64_data.len() as u64).to_le_bytes());
+            for x in &t.uint64_data {
+                h.update(x.to_le_bytes());
+            }
+            h.update((t.string_data.len() as u64).to_le_bytes());
+            for x in &t.string_data {
+                text(h, x);
+            }
+        }
+        let mut h = Sha256::new();
+        h.update(b"f2m.model.v2\0");
+        h.update(input_id.to_le_bytes());
+        h.update((graph.initializer.len() as u64).to_le_bytes());
+        for t in &graph.initializer {
+            tensor(&mut h, t);
+        }
+        h.update((graph.node.len() as u64).to_le_bytes());
+        for n in &graph.node {
+            text(&mut h, n.op_type.as_bytes());
+            text(&mut h, n.domain.as_bytes());
+            text(&mut h, n.name.as_bytes());
+            h.update((n.input.len() as u64).to_le_bytes());
+            for i in &n.input {
+                text(&mut h, i.as_bytes());
+            }
+            h.update((n.output.len() as u64).to_le_bytes());
+            for o in &n.output {
+                text(&mut h, o.as_bytes());
+            }
+            h.update((n.attribute.len() as u64).to_le_bytes());
+            for a in &n.attribute {
+                text(&mut h, a.name.as_bytes());
+                h.update(a.f.to_le_bytes());
+                h.update(a.i.to_le_bytes());
+                text(&mut h, &a.s);
+                h.update((a.floats.len() as u64).to_le_bytes());
+                for x in &a.floats {
+                    h.update(x.to_le_bytes());
+                }
+                h.update((a.ints.len() as u64).to_le_bytes());
+                for x in &a.ints {
+                    h.update(x.to_le_bytes());
+                }
+                h.update((a.strings.len() as u64).to_le_bytes());
+                for x in &a.strings {
+                    text(&mut h, x);
+                }
+                if let Some(t) = &a.t {
+                    h.update([1]);
+                    tensor(&mut h, t);
+                } else {
+                    h.update([0]);
+                }
+                h.update((a.tensors.len() as u64).to_le_bytes());
+                for t in &a.tensors {
+                    tensor(&mut h, t);
+                }
+            }
+        }
+        let d = h.finalize();
+        u64::from_be_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
     }
 
     impl ModelMeta {
@@ -536,6 +640,8 @@ pub mod meta {
                 h.bytes(&x.to_le_bytes());
             }
 
+            let input_id = h.finish();
+            let model_id = graph_digest(input_id, graph);
             Ok(ModelMeta {
                 path: path.to_path_buf(),
                 variant,
@@ -554,7 +660,8 @@ pub mod meta {
                 inputs,
                 outputs,
                 metadata,
-                model_id: h.finish(),
+                input_id,
+                model_id,
             })
         }
 
@@ -636,7 +743,21 @@ pub mod meta {
             let mut p = proto();
             set(&mut p, "fish2mesh.variant", Some("other"));
             let m2 = ModelMeta::from_proto(&p, Path::new("m.onnx")).unwrap();
+            assert_ne!(m.input_id, m2.input_id);
             assert_ne!(m.model_id, m2.model_id);
+            // A weight changes the model id but not the input id (tables stay valid).
+            let mut p = proto();
+            let g = p.graph.as_mut().unwrap();
+            let t = g.initializer.iter_mut().find(|t| t.name != "fish2mesh.epe_table").expect("a weight");
+            if let Some(b) = t.raw_data.first_mut() {
+                *b ^= 1;
+            } else {
+                t.float_data[0] += 1.0;
+            }
+            let m3 = ModelMeta::from_proto(&p, Path::new("m.onnx")).unwrap();
+            assert_eq!(m3.input_id, m.input_id);
+            assert_ne!(m3.model_id, m.model_id);
+            assert_eq!(ModelMeta::from_proto(&proto(), Path::new("m.onnx")).unwrap().model_id, m.model_id);
         }
 
         #[test]
@@ -652,7 +773,7 @@ pub mod meta {
             // The view is part of the model id; a bad value names the key.
             let mut q = p.clone();
             set(&mut q, "fish2mesh.view_rot_deg", Some("0"));
-            assert_ne!(ModelMeta::from_proto(&q, Path::new("o.onnx")).unwrap().model_id, m.model_id);
+            assert_ne!(ModelMeta::from_proto(&q, Path::new("o.onnx")).unwrap().input_id, m.input_id);
             set(&mut q, "fish2mesh.view_rot_deg", Some("45"));
             let e = err(&q);
             assert!(e.contains("fish2mesh.view_rot_deg") && e.contains("0, 90, 180 or 270"), "{e}");

@@ -483,6 +483,8 @@ pub struct PipelineBuilder {
 #[derive(Debug, Clone)]
 pub struct BuildReport {
     pub meta_variant: String,
+    /// [`ModelMeta::model_id`](crate::model::meta::ModelMeta::model_id): which weights run.
+    pub model_id: u64,
     pub input_hw: (u32, u32),
     pub tables_from: String,
     pub load_ms: f64,
@@ -500,7 +502,7 @@ fn checked_tables<'a>(
 ) -> Result<(&'a [RemapEntry], Option<&'a [f32]>), PipelineError> {
     let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
     let (rp, rt) = remap;
-    check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(rp, e))?;
+    check_table(&rt, TableKind::REMAP, fingerprint, meta.input_id).map_err(|e| setup(rp, e))?;
     let entries = rt.as_remap_entries().map_err(|e| setup(rp, e.to_string()))?;
     let epe = match (meta.epe, epe) {
         (EpeKind::None | EpeKind::Image, _) => None,
@@ -514,7 +516,7 @@ fn checked_tables<'a>(
             if et.kind() != TableKind::EPE {
                 return Err(setup(ep, format!("kind: expected {}, found {}", TableKind::EPE, et.kind())));
             }
-            et.expect_model(meta.model_id).map_err(|e| setup(ep, e.to_string()))?;
+            et.expect_model(meta.input_id).map_err(|e| setup(ep, e.to_string()))?;
             Some(crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| setup(ep, e.to_string()))?)
         }
     };
@@ -627,6 +629,7 @@ impl PipelineBuilder {
         }
         let report = BuildReport {
             meta_variant: meta.variant.clone(),
+            model_id: meta.model_id,
             input_hw: (meta.input_h, meta.input_w),
             tables_from,
             load_ms: t0.elapsed().as_secs_f64() * 1e3,

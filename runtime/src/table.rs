@@ -214,7 +214,8 @@ pub struct TableHeader {
     /// [`crate::lens::Calibration::fingerprint`] of the calibration the table was made
     /// for; 0 for tables that do not depend on the lens (EPE).
     pub calibration: u64,
-    /// `model::meta::ModelMeta::model_id` of the model it was made for (0: none).
+    /// `model::meta::ModelMeta::input_id` of the model it was made for (0: none): the
+    /// model's input contract, shared by its f32 and int8 forms.
     pub model: u64,
     /// Kind-specific parameters (see [`TableKind`]).
     pub params: [u32; N_PARAMS],

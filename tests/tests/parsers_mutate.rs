@@ -127,3 +127,63 @@ fn packets() {
     assert!(!seeds.is_empty());
     run("packet", &seeds, 200_000, f2m_runtime::fuzzing::packet);
 }
+
+/// The committed seeds of a cargo-fuzz target (`fuzz/corpus/<target>/seed-*`, regression
+/// inputs among them).
+fn corpus(target: &str) -> Vec<Vec<u8>> {
+    let dir = root().join("fuzz/corpus").join(target);
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("seed-")))
+        .collect();
+    paths.sort();
+    assert!(!paths.is_empty(), "{}: no seeds", dir.display());
+    paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+#[test]
+fn recordings() {
+    let mut seeds = corpus("recording_reader");
+    seeds.push(read("tests/fixtures/replay_small.f2mrec"));
+    run("recording_reader", &seeds, 20_000, f2m_runtime::fuzzing::recording_reader);
+}
+
+#[test]
+fn body_model_npz() {
+    run("npz", &corpus("npz"), 40_000, f2m_runtime::fuzzing::npz);
+}
+
+#[test]
+fn daemon_config() {
+    run("config", &corpus("config"), 200_000, f2m_runtime::fuzzing::config);
+}
+
+#[test]
+fn ground_truth_json_lines() {
+    run("gt_json", &corpus("gt_json"), 200_000, f2m_runtime::fuzzing::gt_json);
+}
+
+#[test]
+fn image_import() {
+    run("image_import", &corpus("image_import"), 100_000, f2m_runtime::fuzzing::image_import);
+}
+
+#[test]
+fn every_fuzz_target_has_a_seed_corpus_and_a_run_here() {
+    // A target added to fuzz/Cargo.toml without seeds or without a stable run here fails.
+    let manifest = String::from_utf8(read("fuzz/Cargo.toml")).unwrap();
+    let this = String::from_utf8(read("tests/tests/parsers_mutate.rs")).unwrap();
+    let names: Vec<&str> = manifest
+        .lines()
+        .filter_map(|l| l.strip_prefix("name = \"")?.strip_suffix('"'))
+        .filter(|n| *n != "f2m-fuzz")
+        .collect();
+    assert!(names.len() >= 10, "{names:?}");
+    for n in names {
+        assert!(!corpus(n).is_empty());
+        let runs_here = this.contains(&format!("fuzzing::{n})")) || (n == "link_decode" && this.contains("fuzzing::packet)"))
+            ;
+        assert!(runs_here, "fuzz target {n}: no stable mutation run in parsers_mutate.rs");
+    }
+}

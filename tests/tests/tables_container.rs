@@ -30,7 +30,7 @@ fn included_tables_are_aligned_and_checked() {
     let remap = Table::parse(REMAP).unwrap();
     remap.expect_kind(TableKind::REMAP).unwrap();
     remap.expect_calibration(calib.fingerprint()).unwrap();
-    remap.expect_model(meta.model_id).unwrap();
+    remap.expect_model(meta.input_id).unwrap();
     let view = RemapTable::from_table(&remap).unwrap();
     assert_eq!(view.src_size(), (256, 256));
     assert_eq!(view.out_size(), (32, 32));
@@ -55,16 +55,16 @@ fn committed_tables_equal_a_fresh_build() {
     let spec = meta.equirect_spec();
     let remap = RemapTable::build(&calib, &spec)
         .unwrap()
-        .to_table_bytes(&spec, calib.fingerprint(), meta.model_id)
+        .to_table_bytes(&spec, calib.fingerprint(), meta.input_id)
         .unwrap();
     assert!(
         remap == REMAP,
         "remap.f2mt differs from a fresh build: regenerate it with `f2m tables`"
     );
     let index = EpeIndex::build(&meta.epe_spec()).unwrap();
-    assert!(index.to_table_bytes(meta.model_id).unwrap() == EPE_INDEX);
+    assert!(index.to_table_bytes(meta.input_id).unwrap() == EPE_INDEX);
     let tensor = index.gather(&meta.epe_table, 8).unwrap();
-    assert!(epe::tensor_table_bytes(&meta.epe_spec(), &tensor, 8, meta.model_id).unwrap() == EPE);
+    assert!(epe::tensor_table_bytes(&meta.epe_spec(), &tensor, 8, meta.input_id).unwrap() == EPE);
 }
 
 #[test]

@@ -110,7 +110,7 @@ fn tiny_sphere_model_meta_and_tables() {
     for x in &m.epe_table {
         h.bytes(&x.to_le_bytes());
     }
-    assert_eq!(m.model_id, h.finish());
+    assert_eq!(m.input_id, h.finish());
 
     let index = EpeIndex::build(&m.epe_spec()).unwrap();
     let tensor = index.gather(&m.epe_table, 8).unwrap();
@@ -121,20 +121,20 @@ fn tiny_sphere_model_meta_and_tables() {
             &m.epe_table[usize::from(i) * 8..usize::from(i) * 8 + 8]
         );
     }
-    let bytes = epe::tensor_table_bytes(&m.epe_spec(), &tensor, 8, m.model_id).unwrap();
+    let bytes = epe::tensor_table_bytes(&m.epe_spec(), &tensor, 8, m.input_id).unwrap();
     let table = Table::parse(&bytes).unwrap();
     assert_eq!(epe::tensor_from_table(&table, 16, 8).unwrap(), &tensor[..]);
-    table.expect_model(m.model_id).unwrap();
+    table.expect_model(m.input_id).unwrap();
     let other = ModelMeta::from_onnx(fixture("tiny_learned2d.onnx")).unwrap();
     assert_eq!(
-        table.expect_model(other.model_id),
+        table.expect_model(other.input_id),
         Err(TableError::Mismatch {
             field: "model",
-            expected: other.model_id,
-            found: m.model_id
+            expected: other.input_id,
+            found: m.input_id
         })
     );
-    let ibytes = index.to_table_bytes(m.model_id).unwrap();
+    let ibytes = index.to_table_bytes(m.input_id).unwrap();
     let it = Table::parse(&ibytes).unwrap();
     assert_eq!(it.kind(), TableKind::EPE_INDEX);
     assert_eq!(epe::index_from_table(&it).unwrap(), &index.index[..]);

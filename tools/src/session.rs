@@ -125,7 +125,7 @@ pub fn load_decoder(body: &Path) -> Result<JointDecoder> {
 fn tables_for(tables: &Path, calib: &Calibration, meta: &ModelMeta) -> Option<PathBuf> {
     let remap = TableFile::open(tables.join("remap.f2mt")).ok()?;
     let epe = TableFile::open(tables.join("epe.f2mt")).ok()?;
-    let ok = remap.header().calibration == calib.fingerprint() && epe.header().model == meta.model_id;
+    let ok = remap.header().calibration == calib.fingerprint() && epe.header().model == meta.input_id;
     ok.then(|| tables.to_path_buf())
 }
 

@@ -23,6 +23,8 @@
 //! - The calibration is kept as text ([`Reader::calibration_toml`]); parsing it is the
 //!   lens module's job.
 
+pub mod gt_json;
+pub mod import;
 mod reader;
 pub mod wire;
 mod writer;

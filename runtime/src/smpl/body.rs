@@ -188,7 +188,14 @@ fn check_vertices(path: &Path, key: &'static str, axis: usize, shape: &[usize], 
 impl BodyModel {
     /// Loads an SMPL-layout `.npz` (see the module docs for the keys).
     pub fn load(path: &Path) -> Result<Self, LoadError> {
-        let mut npz = Npz::open(path)?;
+        Self::from_npz(Npz::open(path)?)
+    }
+
+    /// [`Self::load`] from an archive already open (a file, or bytes in memory: the
+    /// fuzz target); errors name the archive's path.
+    pub fn from_npz<R: std::io::Read + std::io::Seek>(mut npz: Npz<R>) -> Result<Self, LoadError> {
+        let path = npz.path().to_path_buf();
+        let path = path.as_path();
 
         let v_template = npz.f64("v_template")?;
         let &[nv, 3] = v_template.shape.as_slice() else {

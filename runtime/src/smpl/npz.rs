@@ -6,7 +6,7 @@
 //! what was expected and what was found.
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufReader, Read, Seek};
 use std::path::{Path, PathBuf};
 
 use npyz::npz::NpzArchive;
@@ -88,16 +88,24 @@ pub struct Array<T> {
     pub data: Vec<T>,
 }
 
-/// An open `.npz` archive.
-pub struct Npz {
+/// An open `.npz` archive (a file, or any seekable bytes: [`Npz::from_reader`]).
+pub struct Npz<R: Read + Seek = BufReader<File>> {
     path: PathBuf,
-    archive: NpzArchive<BufReader<File>>,
+    archive: NpzArchive<R>,
 }
 
 impl Npz {
     /// Opens `path`.
     pub fn open(path: &Path) -> Result<Self, NpzError> {
         let archive = NpzArchive::open(path).map_err(|source| NpzError::Open { path: path.to_path_buf(), source })?;
+        Ok(Self { path: path.to_path_buf(), archive })
+    }
+}
+
+impl<R: Read + Seek> Npz<R> {
+    /// An archive read from `reader`; `path` names it in errors.
+    pub fn from_reader(path: &Path, reader: R) -> Result<Self, NpzError> {
+        let archive = NpzArchive::new(reader).map_err(|source| NpzError::Open { path: path.to_path_buf(), source })?;
         Ok(Self { path: path.to_path_buf(), archive })
     }
 

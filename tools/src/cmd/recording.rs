@@ -8,10 +8,10 @@ use std::io::{BufRead, BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use f2m_runtime::frame::jpeg_size;
+use f2m_runtime::recording::gt_json::parse_gt_line;
+use f2m_runtime::recording::import::{image_frame, image_size};
 use f2m_runtime::recording::{
-    gt_flags, to_rgb8, FrameLayout, GroundTruth, Header, NewFrame, PixelFormat, Reader, SyncPolicy,
-    Writer, WriterOptions, JOINTS,
+    gt_flags, to_rgb8, GroundTruth, Header, NewFrame, Reader, SyncPolicy, Writer, WriterOptions,
 };
 use serde_json::{json, Map, Value};
 
@@ -44,6 +44,9 @@ struct ExportArgs {
     recording: PathBuf,
     #[arg(long)]
     out: PathBuf,
+    /// Write into an `--out` folder that already holds files (they are overwritten).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(clap::Args)]
@@ -235,6 +238,13 @@ fn gt_json(line: &mut Map<String, Value>, g: &GroundTruth) {
 
 fn export(a: &ExportArgs) -> anyhow::Result<()> {
     let mut r = Reader::open(&a.recording)?;
+    if a.out.is_file() {
+        bail!("--out {}: expected a folder, found a file", a.out.display());
+    }
+    let holds_files = fs::read_dir(&a.out).map(|mut d| d.next().is_some()).unwrap_or(false);
+    if holds_files && !a.force {
+        bail!("--out {}: already holds files; pass --force to write over them", a.out.display());
+    }
     fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let calib_path = a.out.join("calibration.toml");
     fs::write(&calib_path, r.calibration_toml())
@@ -309,127 +319,6 @@ fn export(a: &ExportArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn field<'v>(line: &'v Map<String, Value>, key: &str, at: &str) -> anyhow::Result<&'v Value> {
-    line.get(key)
-        .with_context(|| format!("{at}: missing field `{key}`"))
-}
-
-fn f32_of(v: &Value, at: &str, key: &str) -> anyhow::Result<f32> {
-    match v {
-        Value::Null => Ok(f32::NAN),
-        Value::Number(n) => n
-            .as_f64()
-            .map(|x| x as f32)
-            .with_context(|| format!("{at}: field `{key}`: expected a number")),
-        _ => bail!("{at}: field `{key}`: expected a number or null, found {v}"),
-    }
-}
-
-fn vec_of<const N: usize>(v: &Value, at: &str, key: &str) -> anyhow::Result<[f32; N]> {
-    let a = v
-        .as_array()
-        .filter(|a| a.len() == N)
-        .with_context(|| format!("{at}: field `{key}`: expected {N} numbers"))?;
-    let mut out = [0f32; N];
-    for (o, x) in out.iter_mut().zip(a) {
-        *o = f32_of(x, at, key)?;
-    }
-    Ok(out)
-}
-
-fn mat_of<const M: usize, const N: usize>(
-    v: &Value,
-    at: &str,
-    key: &str,
-) -> anyhow::Result<[[f32; N]; M]> {
-    let a = v
-        .as_array()
-        .filter(|a| a.len() == M)
-        .with_context(|| format!("{at}: field `{key}`: expected {M} rows of {N} numbers"))?;
-    let mut out = [[0f32; N]; M];
-    for (o, r) in out.iter_mut().zip(a) {
-        *o = vec_of::<N>(r, at, key)?;
-    }
-    Ok(out)
-}
-
-fn u32_of(line: &Map<String, Value>, key: &str, at: &str) -> anyhow::Result<Option<u64>> {
-    match line.get(key) {
-        None | Some(Value::Null) => Ok(None),
-        Some(v) => v.as_u64().map(Some).with_context(|| {
-            format!("{at}: field `{key}`: expected a non-negative integer, found {v}")
-        }),
-    }
-}
-
-/// One gt.jsonl line: sequence, timestamp and (when `joints_in_cam_m` is present) ground truth.
-struct GtLine {
-    seq: Option<u64>,
-    ts_capture_ns: Option<u64>,
-    gt: Option<GroundTruth>,
-}
-
-fn parse_gt_line(text: &str, at: &str, width_px: u32, height_px: u32) -> anyhow::Result<GtLine> {
-    let v: Value = serde_json::from_str(text).with_context(|| format!("{at}: not JSON"))?;
-    let line = v
-        .as_object()
-        .with_context(|| format!("{at}: expected a JSON object"))?;
-    let seq = u32_of(line, "seq", at)?;
-    let ts_capture_ns = u32_of(line, "ts_capture_ns", at)?;
-    if !line.contains_key("joints_in_cam_m") {
-        return Ok(GtLine {
-            seq,
-            ts_capture_ns,
-            gt: None,
-        });
-    }
-    let mut g = GroundTruth {
-        subject_id: u32_of(line, "subject_id", at)?.unwrap_or(0) as u32,
-        betas: vec_of::<10>(field(line, "betas", at)?, at, "betas")?,
-        pose_axis_angle: mat_of::<JOINTS, 3>(
-            field(line, "pose_axis_angle", at)?,
-            at,
-            "pose_axis_angle",
-        )?,
-        transl_m: vec_of::<3>(field(line, "transl_m", at)?, at, "transl_m")?,
-        joints_in_cam_m: mat_of::<JOINTS, 3>(
-            field(line, "joints_in_cam_m", at)?,
-            at,
-            "joints_in_cam_m",
-        )?,
-        joints_2d_px: mat_of::<JOINTS, 2>(field(line, "joints_2d_px", at)?, at, "joints_2d_px")?,
-        ..GroundTruth::default()
-    };
-    if let Some(m) = line.get("cam_from_head").filter(|m| !m.is_null()) {
-        g.cam_from_head = mat_of::<3, 4>(m, at, "cam_from_head")?;
-        g.flags |= gt_flags::MOUNT_KNOWN;
-    }
-    // Without masks: in_image from the 2D joints inside the image.
-    let inside = g.joints_2d_px.iter().enumerate().fold(0u32, |m, (j, p)| {
-        let ok = p[0] >= 0.0 && p[1] >= 0.0 && p[0] < width_px as f32 && p[1] < height_px as f32;
-        m | (u32::from(ok) << j)
-    });
-    g.in_image = u32_of(line, "in_image", at)?.map_or(inside, |x| x as u32);
-    g.visible = u32_of(line, "visible", at)?.map_or(g.in_image, |x| x as u32);
-    if line
-        .get("occlusion_tested")
-        .and_then(Value::as_bool)
-        .unwrap_or(false)
-    {
-        g.flags |= gt_flags::OCCLUSION_TESTED;
-    }
-    Ok(GtLine {
-        seq,
-        ts_capture_ns,
-        gt: Some(g),
-    })
-}
-
-enum Source {
-    Png(PathBuf),
-    Jpeg(PathBuf),
-}
-
 fn import(a: &ImportArgs) -> anyhow::Result<()> {
     let calib = fs::read_to_string(&a.calib)
         .with_context(|| format!("reading calibration {}", a.calib.display()))?;
@@ -448,42 +337,22 @@ fn import(a: &ImportArgs) -> anyhow::Result<()> {
             bail!("--fps: expected a positive frame rate, found {fps}");
         }
     }
-    let mut frames = Vec::new();
+    let mut frames: Vec<PathBuf> = Vec::new();
     for e in fs::read_dir(&a.dir).with_context(|| format!("reading {}", a.dir.display()))? {
         let p = e?.path();
-        let ext = p
-            .extension()
-            .and_then(|x| x.to_str())
-            .map(str::to_ascii_lowercase);
-        match ext.as_deref() {
-            Some("png") => frames.push(Source::Png(p)),
-            Some("jpg" | "jpeg") => frames.push(Source::Jpeg(p)),
-            _ => {}
+        let ext = p.extension().and_then(|x| x.to_str()).map(str::to_ascii_lowercase);
+        if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) {
+            frames.push(p);
         }
     }
-    let path_of = |s: &Source| match s {
-        Source::Png(p) | Source::Jpeg(p) => p.clone(),
-    };
-    frames.sort_by_key(|s| path_of(s).file_name().map(|n| n.to_os_string()));
+    frames.sort_by_key(|p| p.file_name().map(|n| n.to_os_string()));
     if frames.is_empty() {
-        bail!(
-            "{}: expected .png or .jpg frames, found none",
-            a.dir.display()
-        );
+        bail!("{}: expected .png or .jpg frames, found none", a.dir.display());
     }
-    // Frame size from the first frame; every other frame must match.
-    let size_of = |s: &Source| -> anyhow::Result<(u32, u32)> {
-        let p = path_of(s);
-        Ok(match s {
-            Source::Png(_) => image::ImageReader::open(&p)?
-                .with_guessed_format()?
-                .into_dimensions()
-                .with_context(|| format!("{}: reading PNG size", p.display()))?,
-            Source::Jpeg(_) => jpeg_size(&fs::read(&p)?)
-                .with_context(|| format!("{}: reading JPEG size", p.display()))?,
-        })
-    };
-    let (w, h) = size_of(&frames[0])?;
+    let read = |p: &PathBuf| fs::read(p).with_context(|| format!("reading {}", p.display()));
+    // Frame size from the first frame's headers (checked against the recording's limit
+    // before anything is decoded); every other frame must match.
+    let (_, w, h) = image_size(&read(&frames[0])?, &frames[0].display().to_string())?;
     let gt_path = a.dir.join("gt.jsonl");
     let gt_lines = if gt_path.exists() {
         let f =
@@ -533,46 +402,17 @@ fn import(a: &ImportArgs) -> anyhow::Result<()> {
         },
     )?;
     let fps = a.fps.unwrap_or(30.0);
-    for (i, src) in frames.iter().enumerate() {
-        let p = path_of(src);
-        let size = size_of(src)?;
-        if size != (w, h) {
+    for (i, p) in frames.iter().enumerate() {
+        let (layout, bytes) = image_frame(&read(p)?, &p.display().to_string())?;
+        if (layout.width_px, layout.height_px) != (w, h) {
             bail!(
                 "{}: expected a {w}x{h} frame (the size of {}), found {}x{}",
                 p.display(),
-                path_of(&frames[0]).display(),
-                size.0,
-                size.1
+                frames[0].display(),
+                layout.width_px,
+                layout.height_px
             );
         }
-        let (layout, bytes) = match src {
-            Source::Png(_) => {
-                let img = image::open(&p)
-                    .with_context(|| format!("{}: decoding PNG", p.display()))?
-                    .to_rgb8();
-                (
-                    FrameLayout {
-                        pixel_format: PixelFormat::Rgb24,
-                        width_px: w,
-                        height_px: h,
-                        stride_bytes: w * 3,
-                    },
-                    img.into_raw(),
-                )
-            }
-            Source::Jpeg(_) => {
-                let jpeg = fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-                (
-                    FrameLayout {
-                        pixel_format: PixelFormat::Mjpeg,
-                        width_px: w,
-                        height_px: h,
-                        stride_bytes: 0,
-                    },
-                    jpeg,
-                )
-            }
-        };
         let line = gt_lines.as_ref().and_then(|g| g.get(i));
         let from_fps = (i as f64 * 1e9 / fps).round() as u64;
         let ts_capture_ns = match (a.fps, line.and_then(|l| l.ts_capture_ns)) {
@@ -614,6 +454,7 @@ fn import(a: &ImportArgs) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use f2m_runtime::recording::{FrameLayout, PixelFormat};
 
     fn tmpdir(name: &str) -> PathBuf {
         let d =
@@ -673,9 +514,15 @@ mod tests {
         export(&ExportArgs {
             recording: src.clone(),
             out: out.clone(),
+            force: false,
         })
         .unwrap();
         assert!(out.join("gt.jsonl").exists() && !partial_path(&out.join("gt.jsonl")).exists());
+        // A second export into the same folder is refused without --force, done with it.
+        let again = |force| export(&ExportArgs { recording: src.clone(), out: out.clone(), force });
+        let e = again(false).unwrap_err().to_string();
+        assert!(e.contains("already holds files") && e.contains("--force"), "{e}");
+        again(true).unwrap();
         info(&InfoArgs {
             recording: src.clone(),
             quick: false,

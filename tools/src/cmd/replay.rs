@@ -100,9 +100,10 @@ pub fn run(a: Args) -> Result<()> {
     let mut pipeline = built.pipeline;
     let report = built.report;
     println!(
-        "model {} ({}, input {}x{}), tables: {}, ready in {:.0} ms",
+        "model {} ({}, id {:016x}, input {}x{}), tables: {}, ready in {:.0} ms",
         model.display(),
         report.meta_variant,
+        report.model_id,
         report.input_hw.1,
         report.input_hw.0,
         report.tables_from,

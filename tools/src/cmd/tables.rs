@@ -111,7 +111,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let table = RemapTable::build(&calib, &spec).context("building the remap table")?;
     let mut files: Vec<(&str, Vec<u8>, String)> = vec![(
         "remap.f2mt",
-        table.to_table_bytes(&spec, fingerprint, meta.model_id)?,
+        table.to_table_bytes(&spec, fingerprint, meta.input_id)?,
         format!(
             "  {} x {} equirect over {} x {} deg, turned {} deg ccw, centred at ({}, {}) deg, from {} x {} ({} lens): {} of {} pixels inside the lens image",
             spec.width_px,
@@ -154,11 +154,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 used.len(),
                 epe_spec.rows()
             );
-            files.push(("epe_index.f2mt", index.to_table_bytes(meta.model_id)?, note));
+            files.push(("epe_index.f2mt", index.to_table_bytes(meta.input_id)?, note));
             let tensor = index.gather(&meta.epe_table, dim)?;
             files.push((
                 "epe.f2mt",
-                epe::tensor_table_bytes(&epe_spec, &tensor, dim, meta.model_id)?,
+                epe::tensor_table_bytes(&epe_spec, &tensor, dim, meta.input_id)?,
                 String::new(),
             ));
         }
@@ -169,7 +169,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     meta.tokens()
                 );
             }
-            let bytes = epe::tensor_table_bytes(&epe_spec, &meta.epe_table, dim, meta.model_id)?;
+            let bytes = epe::tensor_table_bytes(&epe_spec, &meta.epe_table, dim, meta.input_id)?;
             files.push(("epe.f2mt", bytes, "  the learned2d table itself".into()));
         }
     }
