@@ -8,7 +8,7 @@ Each frame is read with `f2mrec.py`, turned into RGB8, and remapped fisheye ->
 equirect with the *runtime's* table (`--remap-table`, byte layout in docs/tables.md,
 applied in numpy exactly as the runtime does: fixed-point bilinear, `remap_table.py`).
 Without a table file the same entries are built here in f64 from the recording's lens
-the way the runtime builds them (`remap_table.build_entries`; `python -m
+(`lens.py`) the way the runtime builds them (`remap_table.build_entries`; `python -m
 models.fish2mesh.remap_table --compare <table> --rec <f2mrec>` checks the two agree). The images are cached once per dataset as
 `<out>/<split>/images.npy` (uint8 `[N,H,W,3]`), with `labels.npz` (rotation matrices from
 the axis-angle pose, betas, `cam_t_m` = `transl_m`, joints in the camera frame, fisheye
@@ -21,90 +21,13 @@ import json
 import os
 import sys
 import time
-import tomllib
 
 import numpy as np
 
 from . import f2mrec
+from .lens import lens_from_toml, lens_vector
 from .model import VARIANTS
-
-
-# ---------------------------------------------------------------------------- lens
-def lens_from_toml(text: str) -> dict:
-    """The recording's lens as KB parameters (fx, fy, cx, cy, k1..k4), pixels with the
-    top-left-corner origin; equidistant is KB with k = 0."""
-    c = tomllib.loads(text)
-    lens = c["lens"]
-    model = lens["model"]
-    w, h = int(c["width_px"]), int(c["height_px"])
-    if model == "equidistant":
-        f = float(lens["f_px"])
-        p = dict(fx=f, fy=f, cx=float(lens["cx_px"]), cy=float(lens["cy_px"]), k=(0.0, 0.0, 0.0, 0.0))
-    elif model in ("kannala_brandt", "kannala-brandt", "kb"):
-        k = lens.get("k")
-        if k is None:
-            k = [lens.get(f"k{i}", 0.0) for i in range(1, 5)]
-        p = dict(fx=float(lens["fx_px"]), fy=float(lens["fy_px"]), cx=float(lens["cx_px"]), cy=float(lens["cy_px"]),
-                 k=tuple(float(v) for v in k))
-    else:
-        raise ValueError(f"calibration: field `lens.model`: expected equidistant or kannala_brandt, found {model!r}")
-    p["width"], p["height"] = w, h
-    p["fov_deg"] = float(lens.get("fov_deg", 180.0))
-    return p
-
-
-def lens_vector(p: dict) -> np.ndarray:
-    return np.array([p["fx"], p["fy"], p["cx"], p["cy"], *p["k"]], np.float32)
-
-
-def project_np(ray: np.ndarray, p: dict) -> np.ndarray:
-    """f64 rays `[...,3]` -> fisheye pixels `[...,2]` (KB), NaN past the lens's FOV."""
-    x, y, z = ray[..., 0], ray[..., 1], ray[..., 2]
-    r = np.sqrt(x * x + y * y)
-    theta = np.arctan2(r, z)
-    k1, k2, k3, k4 = p["k"]
-    t2 = theta * theta
-    td = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-    s = np.where(r > 1e-15, td / np.maximum(r, 1e-300), 0.0)
-    uv = np.stack([p["fx"] * s * x + p["cx"], p["fy"] * s * y + p["cy"]], axis=-1)
-    uv[theta > np.deg2rad(p["fov_deg"] / 2)] = np.nan
-    return uv
-
-
-def equirect_map(input_hw, fov_deg, p: dict) -> np.ndarray:
-    """Fisheye pixel position (u, v) sampled by every equirect pixel centre, f64 `[H,W,2]`."""
-    h, w = input_hw
-    u = np.arange(w, dtype=np.float64) + 0.5
-    v = np.arange(h, dtype=np.float64) + 0.5
-    uu, vv = np.meshgrid(u, v)
-    lam = (uu / w - 0.5) * np.deg2rad(fov_deg[0])
-    phi = (0.5 - vv / h) * np.deg2rad(fov_deg[1])
-    ray = np.stack([np.cos(phi) * np.sin(lam), -np.sin(phi), np.cos(phi) * np.cos(lam)], axis=-1)
-    return project_np(ray, p)
-
-
-class FloatRemap:
-    """Float bilinear sampling at pixel centres (x = u - 0.5); outside the image: 0."""
-
-    def __init__(self, uv: np.ndarray, src_wh):
-        sw, sh = src_wh
-        x = uv[..., 0] - 0.5
-        y = uv[..., 1] - 0.5
-        valid = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (y >= 0) & (x <= sw - 1) & (y <= sh - 1)
-        x = np.where(valid, x, 0.0)
-        y = np.where(valid, y, 0.0)
-        x0 = np.minimum(np.floor(x).astype(np.int64), sw - 2)
-        y0 = np.minimum(np.floor(y).astype(np.int64), sh - 2)
-        fx, fy = x - x0, y - y0
-        self.idx = [(y0 * sw + x0), (y0 * sw + x0 + 1), ((y0 + 1) * sw + x0), ((y0 + 1) * sw + x0 + 1)]
-        self.w = [((1 - fx) * (1 - fy)), (fx * (1 - fy)), ((1 - fx) * fy), (fx * fy)]
-        self.valid = valid
-
-    def __call__(self, rgb: np.ndarray) -> np.ndarray:
-        flat = rgb.reshape(-1, 3).astype(np.float64)
-        out = sum(flat[i] * w[..., None] for i, w in zip(self.idx, self.w))
-        out[~self.valid] = 0
-        return np.clip(np.round(out), 0, 255).astype(np.uint8)
+from .remap_table import RuntimeRemap, build_entries
 
 
 # ---------------------------------------------------------------------------- labels
@@ -117,8 +40,6 @@ def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
 def build(rec_paths: list[str], split: str, out: str, variant: str, remap_table: str | None, limit: int | None):
     """Cache the frames of `rec_paths` (one lens) as one split."""
     from tqdm import tqdm
-
-    from .remap_table import RuntimeRemap, build_entries
 
     cfg = VARIANTS[variant]
     recs = [f2mrec.Recording(p) for p in rec_paths]

@@ -2,7 +2,7 @@
 
 For the token grid `Tw x Th = W/p x H/p`, token `(tx, ty)` (row-major `ty * Tw + tx`) takes
 the ray through its centre `u = (tx + 0.5) p`, `v = (ty + 0.5) p` of the equirectangular
-image, computed in f64:
+image, computed in f64 (`lens.equirect_rays`; degrees to radians as `deg * pi / 180`):
 
     lambda = (u / W - 0.5) * fov_h,  phi = (0.5 - v / H) * fov_v
     ray_in_cam = (cos(phi) sin(lambda), -sin(phi), cos(phi) cos(lambda))
@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .lens import equirect_rays
+
 
 def token_rays_in_cam(input_hw: tuple[int, int], patch: int, fov_deg: tuple[float, float]) -> np.ndarray:
     """Unit rays at the token centres, f64 `[T, 3]`, row-major over (ty, tx)."""
@@ -24,12 +26,7 @@ def token_rays_in_cam(input_hw: tuple[int, int], patch: int, fov_deg: tuple[floa
     fov_h = np.float64(fov_deg[0]) * np.pi / 180.0
     fov_v = np.float64(fov_deg[1]) * np.pi / 180.0
     tx, ty = np.meshgrid(np.arange(tw, dtype=np.float64), np.arange(th, dtype=np.float64))
-    u = (tx + 0.5) * patch
-    v = (ty + 0.5) * patch
-    lam = (u / w - 0.5) * fov_h
-    phi = (0.5 - v / h) * fov_v
-    ray = np.stack([np.cos(phi) * np.sin(lam), -np.sin(phi), np.cos(phi) * np.cos(lam)], axis=-1)
-    return ray.reshape(-1, 3)
+    return equirect_rays((tx + 0.5) * patch, (ty + 0.5) * patch, input_hw, (fov_h, fov_v)).reshape(-1, 3)
 
 
 def epe_index(input_hw: tuple[int, int], patch: int, fov_deg: tuple[float, float], bins: int) -> np.ndarray:

@@ -21,6 +21,8 @@ import zlib
 
 import numpy as np
 
+from .lens import equirect_map, lens_from_toml
+
 MAGIC = b"F2MTABLE"
 WEIGHT_ONE = 1 << 14
 FRAC_STEPS = 128
@@ -80,8 +82,8 @@ def entries_for_positions(uv: np.ndarray, src_w: int, src_h: int) -> np.ndarray:
 
 
 def build_entries(lens: dict, input_hw, fov_deg) -> np.ndarray:
-    from .data import equirect_map
-
+    """The entries of the remap from the fisheye `lens` (`lens.lens_from_toml`) to the
+    equirect input."""
     return entries_for_positions(equirect_map(input_hw, fov_deg, lens), lens["width"], lens["height"])
 
 
@@ -121,7 +123,6 @@ def main(argv=None):
     ap.add_argument("--variant", default="edge")
     a = ap.parse_args(argv)
     from . import f2mrec
-    from .data import lens_from_toml
     from .model import VARIANTS
 
     cfg = VARIANTS[a.variant]

@@ -54,7 +54,7 @@ import numpy as np
 import torch
 
 from .body import JointDecoder, load_body_npz, matrix_to_rot6d, rot6d_to_matrix
-from .lens import project_kb
+from .lens import equirect_uv, project_kb
 from .metrics import mpjpe, pa_mpjpe
 from .model import VARIANTS, Fish2Mesh, config_with, set_fused
 
@@ -159,20 +159,6 @@ class Split:
             "uv_equirect": torch.from_numpy(self.uv_equirect[idx]),
             "mask_uv": torch.from_numpy(self.mask_uv[idx].astype(np.float32)),
         }
-
-
-def equirect_uv(joints_in_cam_m: np.ndarray, fov_deg) -> tuple[np.ndarray, np.ndarray]:
-    """Joints -> equirect (u, v) in [0, 1] of the model's input (the inverse of
-    `epe.token_rays_in_cam`: lambda = atan2(x, z), phi = asin(-y / |p|)), and whether the
-    joint is inside the view."""
-    p = joints_in_cam_m.astype(np.float64)
-    r = np.linalg.norm(p, axis=-1).clip(1e-9)
-    lam = np.arctan2(p[..., 0], p[..., 2])
-    phi = np.arcsin(np.clip(-p[..., 1] / r, -1, 1))
-    u = lam / np.deg2rad(fov_deg[0]) + 0.5
-    v = 0.5 - phi / np.deg2rad(fov_deg[1])
-    inside = (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1) & (r > 0.05)
-    return np.stack([u, v], -1).astype(np.float32), inside
 
 
 def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
