@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-N_JOINTS = 24
+from .contract import N_BETAS, N_JOINTS
 
 
 def rot6d_to_matrix(x: torch.Tensor) -> torch.Tensor:
@@ -55,7 +55,7 @@ def load_body_npz(path: str) -> dict[str, np.ndarray]:
     out["parents"] = parents
     if "faces" in z or "f" in z:
         out["faces"] = _key(z, "faces", "f").astype(np.int64)
-    out["shapedirs"] = out["shapedirs"][:, :, :10]
+    out["shapedirs"] = out["shapedirs"][:, :, :N_BETAS]
     return out
 
 

@@ -20,21 +20,20 @@ import onnx
 import torch
 from onnx import numpy_helper
 
+from . import contract as C
 from .model import VARIANTS, Config, Fish2Mesh, config_with, set_fused
-
-OPSET = 17
 
 
 def metadata(cfg: Config) -> dict[str, str]:
     return {
-        "fish2mesh.format": "1",
-        "fish2mesh.variant": cfg.variant,
-        "fish2mesh.input_hw": f"{cfg.input_hw[0]},{cfg.input_hw[1]}",
-        "fish2mesh.patch": str(cfg.patch),
-        "fish2mesh.fov_deg": f"{cfg.fov_deg[0]:g},{cfg.fov_deg[1]:g}",
-        "fish2mesh.epe": cfg.epe,
-        "fish2mesh.epe_bins": str(cfg.epe_bins),
-        "fish2mesh.epe_dim": str(cfg.dim),
+        C.META_FORMAT: C.FORMAT,
+        C.META_VARIANT: cfg.variant,
+        C.META_INPUT_HW: f"{cfg.input_hw[0]},{cfg.input_hw[1]}",
+        C.META_PATCH: str(cfg.patch),
+        C.META_FOV_DEG: C.fmt_pair(*cfg.fov_deg),
+        C.META_EPE: cfg.epe,
+        C.META_EPE_BINS: str(cfg.epe_bins),
+        C.META_EPE_DIM: str(cfg.dim),
     }
 
 
@@ -49,14 +48,14 @@ def export_onnx(model: Fish2Mesh, path: str, extra_meta: dict[str, str] | None =
     set_fused(model, False)  # the explicit attention form (what tract optimises)
     outputs = model.output_names()
     with torch.no_grad():
-        torch.onnx.export(model, (image, epe), buf, input_names=["image", "epe"], output_names=outputs,
-                          opset_version=OPSET, dynamo=False, do_constant_folding=True)
+        torch.onnx.export(model, (image, epe), buf, input_names=[C.INPUT_IMAGE, C.INPUT_EPE],
+                          output_names=outputs, opset_version=C.OPSET, dynamo=False, do_constant_folding=True)
     m = onnx.load_from_string(buf.getvalue())
     if model.epe_table is not None:
         table = model.epe_table.detach().cpu().numpy().astype(np.float32)
     else:  # `none`: the contract's initializer still exists, as an empty table
         table = np.zeros((0, cfg.dim), np.float32)
-    m.graph.initializer.append(numpy_helper.from_array(table, name="fish2mesh.epe_table"))
+    m.graph.initializer.append(numpy_helper.from_array(table, name=C.EPE_TABLE))
     meta = metadata(cfg)
     meta.update(extra_meta or {})
     del m.metadata_props[:]
@@ -80,7 +79,7 @@ def f16_weight_storage(m: onnx.ModelProto, min_elems: int = 1024) -> onnx.ModelP
     casts = []
     keep = []
     for init in g.initializer:
-        if init.name != "fish2mesh.epe_table" and init.data_type == onnx.TensorProto.FLOAT:
+        if init.name != C.EPE_TABLE and init.data_type == onnx.TensorProto.FLOAT:
             arr = numpy_helper.to_array(init)
             if arr.size >= min_elems:
                 name16 = init.name + ".f16"
@@ -118,7 +117,7 @@ def check_ort(model: Fish2Mesh, path: str, seed: int = 0, npz_out: str | None = 
     # int8-stored weights is computed in f32 as written.
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
-    out = sess.run(["params"], {"image": image.numpy(), "epe": epe.numpy()})[0]
+    out = sess.run([C.OUTPUT_PARAMS], {C.INPUT_IMAGE: image.numpy(), C.INPUT_EPE: epe.numpy()})[0]
     rel = float(np.abs(out - ref).max() / max(np.abs(ref).max(), 1e-12))
     if npz_out:
         np.savez(npz_out, image=image.numpy(), epe=epe.numpy(), params=ref.astype(np.float32))

@@ -30,10 +30,10 @@ import numpy as np
 import onnx
 import torch
 
+from . import contract as C
 from .official.checkpoint import CheckpointError, load_official
 from .official.port import CONFIGS, OfficialFish2Mesh, window_bias
 
-OPSET = 17
 DEFAULT_FOV_DEG = (125.0, 125.0)
 DEFAULT_ROT_DEG = 90
 DEFAULT_CENTER_DEG = (0.0, 0.0)
@@ -42,21 +42,21 @@ DEFAULT_CENTER_DEG = (0.0, 0.0)
 def metadata(model: OfficialFish2Mesh, variant: str, fov_deg, rot_deg: int, center_deg, sha256: str | None) -> dict:
     cfg = model.cfg
     meta = {
-        "fish2mesh.format": "1",
-        "fish2mesh.variant": variant,
-        "fish2mesh.input_hw": f"{cfg.img},{cfg.img}",
-        "fish2mesh.patch": str(cfg.patch),
-        "fish2mesh.fov_deg": f"{fov_deg[0]:g},{fov_deg[1]:g}",
-        "fish2mesh.epe": "image",
-        "fish2mesh.epe_bins": "0",
-        "fish2mesh.epe_dim": "0",
-        "fish2mesh.output": "rotmat229",
-        "fish2mesh.view_rot_deg": str(rot_deg),
-        "fish2mesh.view_center_deg": f"{center_deg[0]:g},{center_deg[1]:g}",
-        "fish2mesh.official_config": json.dumps(cfg.as_dict(), separators=(",", ":")),
+        C.META_FORMAT: C.FORMAT,
+        C.META_VARIANT: variant,
+        C.META_INPUT_HW: f"{cfg.img},{cfg.img}",
+        C.META_PATCH: str(cfg.patch),
+        C.META_FOV_DEG: C.fmt_pair(*fov_deg),
+        C.META_EPE: "image",
+        C.META_EPE_BINS: "0",
+        C.META_EPE_DIM: "0",
+        C.META_OUTPUT: C.OUTPUT_ROTMAT229,
+        C.META_VIEW_ROT_DEG: str(rot_deg),
+        C.META_VIEW_CENTER_DEG: C.fmt_pair(*center_deg),
+        C.META_OFFICIAL_CONFIG: json.dumps(cfg.as_dict(), separators=(",", ":")),
     }
     if sha256:
-        meta["fish2mesh.source_sha256"] = sha256
+        meta[C.META_SOURCE_SHA256] = sha256
     return meta
 
 
@@ -65,8 +65,8 @@ def export_onnx(model: OfficialFish2Mesh, path: str, meta: dict) -> onnx.ModelPr
     image = torch.zeros(1, 3, model.cfg.img, model.cfg.img)
     buf = io.BytesIO()
     with torch.no_grad():
-        torch.onnx.export(model, (image,), buf, input_names=["image"], output_names=["params"],
-                          opset_version=OPSET, dynamo=False, do_constant_folding=True)
+        torch.onnx.export(model, (image,), buf, input_names=[C.INPUT_IMAGE],
+                          output_names=[C.OUTPUT_PARAMS], opset_version=C.OPSET, dynamo=False, do_constant_folding=True)
     m = onnx.load_from_string(buf.getvalue())
     compact_masks(m, model)
     del m.metadata_props[:]
@@ -136,7 +136,7 @@ def check_ort(model: OfficialFish2Mesh, path: str, seed: int = 0) -> float:
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
     sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
-    out = sess.run(["params"], {"image": image.numpy()})[0]
+    out = sess.run([C.OUTPUT_PARAMS], {C.INPUT_IMAGE: image.numpy()})[0]
     return float(np.abs(out - ref).max() / max(np.abs(ref).max(), 1e-12))
 
 

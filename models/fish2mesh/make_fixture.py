@@ -22,6 +22,7 @@ import onnx
 import torch
 from onnx import helper, numpy_helper
 
+from . import contract as C
 from .export import check_ort, export_onnx
 from .model import VARIANTS, Fish2Mesh, config_with
 
@@ -33,7 +34,7 @@ def int8_weight_storage(m: onnx.ModelProto) -> onnx.ModelProto:
     deq, keep = [], []
     for init in g.initializer:
         a = numpy_helper.to_array(init)
-        if init.name != "fish2mesh.epe_table" and init.data_type == onnx.TensorProto.FLOAT and a.size >= MIN_ELEMS:
+        if init.name != C.EPE_TABLE and init.data_type == onnx.TensorProto.FLOAT and a.size >= MIN_ELEMS:
             s = np.float32(np.abs(a).max() / np.float32(127.0))
             q = np.clip(np.round(a / s), -127, 127).astype(np.int8)
             keep += [numpy_helper.from_array(q, init.name + ".q8"),
@@ -75,7 +76,7 @@ def main(argv=None):
             head.weight.mul_(10.0)
     round_params_to_int8_grid(model)
     tmp = a.out + ".f32.tmp"
-    export_onnx(model, tmp, {"fish2mesh.weights": f"random seed {a.seed} (test fixture)"})
+    export_onnx(model, tmp, {C.META_WEIGHTS: f"random seed {a.seed} (test fixture)"})
     m = int8_weight_storage(onnx.load(tmp))
     os.remove(tmp)
     onnx.save(m, a.out)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .contract import CONFIDENCE_HEAD_WEIGHT
+
 
 def similarity_align(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """Align `pred [N,P,3]` to `gt [N,P,3]` by the best s R + t per frame."""
@@ -34,3 +36,19 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
 
 def pa_mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
     return mpjpe(similarity_align(pred, gt), gt)
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (scipy)."""
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(a, b).statistic)
+
+
+def confidence_estimate(pred_mm: np.ndarray, d_mm: np.ndarray, w: float = CONFIDENCE_HEAD_WEIGHT) -> np.ndarray:
+    """The runtime's error estimate: the weighted geometric mean `pred^w * d^(1-w)` of the
+    error head's prediction and the two heads' disagreement when both exist
+    (`f2m_runtime::pipeline::confidence_from_estimates`), else the head's."""
+    if np.isnan(d_mm).any():
+        return pred_mm
+    return np.maximum(pred_mm, 1e-3) ** w * np.maximum(d_mm, 1e-3) ** (1 - w)

@@ -24,12 +24,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .contract import N_BETAS, N_JOINTS, N_PARAMS, OUTPUT_ERROR_MM, OUTPUT_JOINTS_AUX, OUTPUT_PARAMS
 from .epe import epe_index
-
-N_JOINTS = 24
-N_BETAS = 10
-N_PARAMS = N_JOINTS * 6 + N_BETAS + 3
-assert N_PARAMS == 157
 
 
 @dataclasses.dataclass(frozen=True)
@@ -368,11 +364,11 @@ class Fish2Mesh(nn.Module):
     def output_names(self) -> list[str]:
         """The graph's outputs, in order: `params`, then `joints_aux` and `error_mm` when
         the model has those heads."""
-        names = ["params"]
+        names = [OUTPUT_PARAMS]
         if self.export_aux and self.head_joints is not None:
-            names.append("joints_aux")
+            names.append(OUTPUT_JOINTS_AUX)
         if self.err_head is not None:
-            names.append("error_mm")
+            names.append(OUTPUT_ERROR_MM)
         return names
 
     def forward(self, image, epe):
@@ -380,8 +376,7 @@ class Fish2Mesh(nn.Module):
         names = self.output_names()
         if len(names) == 1:
             return out["params"]
-        return tuple(out["params"] if k == "params" else out["joints_aux"] if k == "joints_aux"
-                     else out["log_err_mm"].exp() for k in names)
+        return tuple(out["log_err_mm"].exp() if k == OUTPUT_ERROR_MM else out[k] for k in names)
 
     def forward_train(self, image, epe, heat: bool = True) -> dict[str, torch.Tensor]:
         """`params` [B,157]; `joints_aux` [B,24,3] (pelvis-relative, metres) when the

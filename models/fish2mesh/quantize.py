@@ -28,6 +28,8 @@ import numpy as np
 import onnx
 from onnx import helper, numpy_helper, TensorProto
 
+from . import contract as C
+
 
 def _inits(g):
     return {i.name: i for i in g.initializer}
@@ -188,7 +190,7 @@ def calib_feeds(data: str, split: str, n: int, epe: np.ndarray):
     feeds = []
     for i in idx:
         x = ((imgs[i].astype(np.float32) - MEAN) / STD).transpose(2, 0, 1)[None]
-        feeds.append({"image": np.ascontiguousarray(x), "epe": epe})
+        feeds.append({C.INPUT_IMAGE: np.ascontiguousarray(x), C.INPUT_EPE: epe})
     return feeds
 
 
@@ -196,16 +198,16 @@ def epe_input(m: onnx.ModelProto) -> np.ndarray:
     """The `epe` tensor from the model's own table and metadata (as the tables tool does)."""
     from .epe import epe_index
 
-    meta = {p.key: p.value for p in m.metadata_props}
-    table = numpy_helper.to_array(_inits(m.graph)["fish2mesh.epe_table"])
-    h, w = (int(v) for v in meta["fish2mesh.input_hw"].split(","))
-    patch = int(meta["fish2mesh.patch"])
-    fov = tuple(float(v) for v in meta["fish2mesh.fov_deg"].split(","))
-    dim = int(meta["fish2mesh.epe_dim"])
+    meta = C.read_metadata(m)
+    table = numpy_helper.to_array(_inits(m.graph)[C.EPE_TABLE])
+    h, w = C.input_hw(meta)
+    patch = int(meta[C.META_PATCH])
+    fov = C.pair(meta[C.META_FOV_DEG])
+    dim = int(meta[C.META_EPE_DIM])
     t = (h // patch) * (w // patch)
-    kind = meta["fish2mesh.epe"]
+    kind = meta[C.META_EPE]
     if kind == "sphere":
-        return table[epe_index((h, w), patch, fov, int(meta["fish2mesh.epe_bins"])).astype(np.int64)][None]
+        return table[epe_index((h, w), patch, fov, int(meta[C.META_EPE_BINS])).astype(np.int64)][None]
     if kind == "learned2d":
         return table[None]
     return np.zeros((1, t, dim), np.float32)
@@ -244,9 +246,9 @@ def main(argv=None):
         feeds = calib_feeds(a.data, a.calib_split, a.calib_n, epe)
     else:  # no data: random normalised images (only for latency studies)
         rng = np.random.default_rng(0)
-        meta = {p.key: p.value for p in m.metadata_props}
-        h, w = (int(v) for v in meta["fish2mesh.input_hw"].split(","))
-        feeds = [{"image": rng.standard_normal((1, 3, h, w)).astype(np.float32), "epe": epe} for _ in range(8)]
+        h, w = C.input_hw(C.read_metadata(m))
+        feeds = [{C.INPUT_IMAGE: rng.standard_normal((1, 3, h, w)).astype(np.float32), C.INPUT_EPE: epe}
+                 for _ in range(8)]
     fold, shapes = {}, None
     if a.fold_bias:
         if a.form != "qlinear":
@@ -258,8 +260,8 @@ def main(argv=None):
     shapes = calibrate.shapes
     q = quantize(m, a.form, sel, amax, a.per_channel, fold, shapes)
     meta = {p.key: p for p in q.metadata_props}
-    p = meta.get("fish2mesh.quant") or q.metadata_props.add()
-    p.key = "fish2mesh.quant"
+    p = meta.get(C.META_QUANT) or q.metadata_props.add()
+    p.key = C.META_QUANT
     p.value = (f"{a.form}:{'per-channel' if a.per_channel else 'per-tensor'}:{len(sel)} matmuls"
                f"{':bias folded' if fold else ''}")
     onnx.save(q, a.out)
@@ -270,7 +272,7 @@ def main(argv=None):
         so.intra_op_num_threads = 1
         sess = ort.InferenceSession(a.out, so, providers=["CPUExecutionProvider"])
         f = feeds[len(feeds) // 2]
-        np.savez(a.check_npz, image=f["image"], epe=f["epe"], params=sess.run(["params"], f)[0])
+        np.savez(a.check_npz, image=f[C.INPUT_IMAGE], epe=f[C.INPUT_EPE], params=sess.run([C.OUTPUT_PARAMS], f)[0])
     print(json.dumps({"out": a.out, "form": a.form, "quantised_matmuls": len(sel),
                       "weights": int(sum(k * n for _, _, k, n in sel)), "bytes": os.path.getsize(a.out)}))
     return 0

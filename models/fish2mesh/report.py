@@ -27,13 +27,10 @@ import numpy as np
 import torch
 
 from .body import JointDecoder, load_body_npz
-from .metrics import similarity_align
+from .contract import (CONFIDENCE_HEAD_WEIGHT, CONFIDENCE_SCALE_M, INPUT_EPE, INPUT_IMAGE, JOINT_NAMES, N_JOINTS,
+                       OUTPUT_ERROR_MM, OUTPUT_JOINTS_AUX, OUTPUT_PARAMS)
+from .metrics import confidence_estimate, similarity_align, spearman
 from .train import Split, decode, predict
-
-JOINT_NAMES = ["pelvis", "l_hip", "r_hip", "spine1", "l_knee", "r_knee", "spine2", "l_ankle", "r_ankle", "spine3",
-               "l_foot", "r_foot", "neck", "l_collar", "r_collar", "head", "l_shoulder", "r_shoulder", "l_elbow",
-               "r_elbow", "l_wrist", "r_wrist", "l_hand", "r_hand"]
-CONFIDENCE_SCALE_M = 0.08
 
 
 def onnx_outputs(path: str, split: Split):
@@ -48,23 +45,17 @@ def onnx_outputs(path: str, split: Split):
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
-    want = ["params"] + [k for k in ("joints_aux", "error_mm") if k in names]
+    want = [OUTPUT_PARAMS] + [k for k in (OUTPUT_JOINTS_AUX, OUTPUT_ERROR_MM) if k in names]
     ps, ja, em = [], [], []
     for i in range(split.n):
         b = split.batch(np.array([i]))
-        out = dict(zip(want, sess.run(want, {"image": b["image"].numpy(), "epe": epe})))
-        ps.append(out["params"][0])
-        if "joints_aux" in out:
-            ja.append(out["joints_aux"][0])
-        if "error_mm" in out:
-            em.append(float(out["error_mm"].reshape(-1)[0]))
+        out = dict(zip(want, sess.run(want, {INPUT_IMAGE: b["image"].numpy(), INPUT_EPE: epe})))
+        ps.append(out[OUTPUT_PARAMS][0])
+        if OUTPUT_JOINTS_AUX in out:
+            ja.append(out[OUTPUT_JOINTS_AUX][0])
+        if OUTPUT_ERROR_MM in out:
+            em.append(float(out[OUTPUT_ERROR_MM].reshape(-1)[0]))
     return np.stack(ps), (np.stack(ja) if ja else None), (np.array(em) if em else None)
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    from scipy.stats import spearmanr
-
-    return float(spearmanr(a, b).statistic)
 
 
 def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec, error_mm=None) -> dict:
@@ -81,8 +72,8 @@ def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec, err
     r = {"split": name, "n": n, "mpjpe_mm": float(e.mean()), "pa_mpjpe_mm": float(e_pa.mean()),
          "const_mpjpe_mm": float(c.mean()), "const_pa_mpjpe_mm": float(c_pa.mean()),
          "pa_ratio_to_const": float(e_pa.mean() / c_pa.mean()),
-         "per_joint_pa_mm": {JOINT_NAMES[j]: float(e_pa[:, j].mean()) for j in range(24)},
-         "per_joint_mpjpe_mm": {JOINT_NAMES[j]: float(e[:, j].mean()) for j in range(24)},
+         "per_joint_pa_mm": {JOINT_NAMES[j]: float(e_pa[:, j].mean()) for j in range(N_JOINTS)},
+         "per_joint_mpjpe_mm": {JOINT_NAMES[j]: float(e[:, j].mean()) for j in range(N_JOINTS)},
          "in_view": {"joints": int(vis.sum()), "mpjpe_mm": float(e[vis].mean()) if vis.any() else None,
                      "pa_mpjpe_mm": float(e_pa[vis].mean()) if vis.any() else None},
          "out_of_view": {"joints": int((~vis).sum()), "mpjpe_mm": float(e[~vis].mean()) if (~vis).any() else None,
@@ -117,9 +108,8 @@ def split_report(name, split: Split, params, joints_aux, mean_joints_m, dec, err
                                       "spearman_vs_frame_mpjpe": spearman(head_conf, e.mean(-1)),
                                       "predicted_mpjpe_mm_mean": float(em.mean()), "mpjpe_mm_mean": float(e.mean())}
         if joints_aux is not None:  # the runtime's combination (f2m_runtime::pipeline)
-            from .train_conf import HEAD_WEIGHT, combined
-            est = combined(em, d * 1000)
-            formula = (f"exp(-error_mm^{HEAD_WEIGHT:.3g} * d_mm^{1 - HEAD_WEIGHT:.3g} / "
+            est = confidence_estimate(em, d * 1000)
+            formula = (f"exp(-error_mm^{CONFIDENCE_HEAD_WEIGHT:.3g} * d_mm^{1 - CONFIDENCE_HEAD_WEIGHT:.3g} / "
                        f"{CONFIDENCE_SCALE_M * 1000:g} mm)")
             source = "error head and joints_aux disagreement (weighted geometric mean)"
         else:
@@ -141,7 +131,7 @@ def plot(reports: list[dict], png: str, title: str):
 
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2), gridspec_kw={"width_ratios": [3, 1.2, 1.4]})
     w = 0.8 / max(1, len(reports))
-    x = np.arange(24)
+    x = np.arange(N_JOINTS)
     for k, r in enumerate(reports):
         pj, cj = r["_per_joint"]
         ax[0].bar(x + k * w, pj, w, label=f"{r['split']} model")

@@ -23,6 +23,7 @@ import torch
 
 from .body import matrix_to_rot6d, rot6d_to_matrix
 from .epe import epe_index
+from .contract import N_PARAMS
 from .metrics import similarity_align
 from .model import VARIANTS, Fish2Mesh, shifted_window_mask
 
@@ -124,7 +125,7 @@ def check_shapes():
         assert epe.shape == (1, c.n_tokens, c.dim), (name, epe.shape)
         with torch.no_grad():
             out = m(torch.zeros(1, 3, *c.input_hw), epe)
-        assert out.shape == (1, 157), (name, out.shape)
+        assert out.shape == (1, N_PARAMS), (name, out.shape)
     print("ok graph shapes")
 
 

@@ -54,12 +54,13 @@ import numpy as np
 import torch
 
 from .body import JointDecoder, load_body_npz, matrix_to_rot6d, rot6d_to_matrix
+from .contract import IMAGENET_MEAN, IMAGENET_STD, N_JOINTS, PARAMS_BETAS, PARAMS_CAM_T, PARAMS_ROT6D, ROT6D
 from .lens import equirect_uv, project_kb
 from .metrics import mpjpe, pa_mpjpe
 from .model import VARIANTS, Fish2Mesh, config_with, set_fused
 
-MEAN = np.array([0.485, 0.456, 0.406], np.float32) * 255.0
-STD = np.array([0.229, 0.224, 0.225], np.float32) * 255.0
+MEAN = IMAGENET_MEAN * 255.0
+STD = IMAGENET_STD * 255.0
 
 
 # ------------------------------------------------------------------------------ hardware
@@ -134,7 +135,7 @@ class Split:
         self.lens = lab["lens"][:n].astype(np.float32)  # fx fy cx cy k1..k4
         self.fisheye_wh = lab["fisheye_wh"][:n].astype(np.float32)
         j2d = lab["joints_2d_px"][:n].astype(np.float32)
-        bits = lab["in_image"][:n].astype(np.uint64)[:, None] >> np.arange(24, dtype=np.uint64)[None]
+        bits = lab["in_image"][:n].astype(np.uint64)[:, None] >> np.arange(N_JOINTS, dtype=np.uint64)[None]
         self.mask_2d = ((bits & 1) == 1) & np.isfinite(j2d).all(-1)
         self.joints_2d_px = np.nan_to_num(j2d)
         fov = self.meta[0].get("fov_deg", [180.0, 180.0])
@@ -181,9 +182,9 @@ def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 # ------------------------------------------------------------------------------ loss
 def decode(params: torch.Tensor, decoder: JointDecoder):
     params = params.float()
-    rot = rot6d_to_matrix(params[:, :144].reshape(-1, 24, 6))
-    betas = params[:, 144:154]
-    cam_t = params[:, 154:157]
+    rot = rot6d_to_matrix(params[:, PARAMS_ROT6D].reshape(-1, N_JOINTS, ROT6D))
+    betas = params[:, PARAMS_BETAS]
+    cam_t = params[:, PARAMS_CAM_T]
     joints = decoder(rot, betas) + cam_t[:, None, :]
     return rot, betas, cam_t, joints
 

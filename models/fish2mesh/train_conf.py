@@ -26,8 +26,8 @@ import torch
 
 from .body import JointDecoder, load_body_npz
 from .export import load_ckpt
+from .metrics import confidence_estimate, spearman
 from .model import Fish2Mesh, config_with, set_fused
-from .report import spearman  # noqa: F401 (also this module's, for its callers)
 from .train import Split, decode
 
 
@@ -57,20 +57,6 @@ def features(model: Fish2Mesh, split: Split, idx: np.ndarray, dec: JointDecoder,
         if progress and (s // bs) % 20 == 0:
             print(f"{progress}: {s + len(i)}/{len(idx)} frames, {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
     return np.concatenate(zs), np.concatenate(errs), np.concatenate(ds)
-
-
-# The error head's weight in the runtime's weighted geometric mean
-# (`f2m_runtime::pipeline::CONFIDENCE_HEAD_WEIGHT`).
-HEAD_WEIGHT = 2.0 / 3.0
-
-
-def combined(pred_mm: np.ndarray, d_mm: np.ndarray, w: float = HEAD_WEIGHT) -> np.ndarray:
-    """The runtime's error estimate: the weighted geometric mean `pred^w * d^(1-w)` of the
-    head's prediction and the two heads' disagreement when both exist
-    (`f2m_runtime::pipeline::confidence_from_estimates`), else the head's."""
-    if np.isnan(d_mm).any():
-        return pred_mm
-    return np.maximum(pred_mm, 1e-3) ** w * np.maximum(d_mm, 1e-3) ** (1 - w)
 
 
 def fit(head: torch.nn.Module, z: np.ndarray, y: np.ndarray, zv: np.ndarray, yv: np.ndarray, dv: np.ndarray,
@@ -104,7 +90,7 @@ def fit(head: torch.nn.Module, z: np.ndarray, y: np.ndarray, zv: np.ndarray, yv:
                 pv = head((zvt - mu) / sd).view(-1).numpy()
             curve.append({"step": step, "loss": float(loss.detach()),
                           "val_spearman_head": spearman(-pv, yv),  # confidence = exp(-error)
-                          "val_spearman_combined": spearman(-combined(np.exp(pv), dv), yv),
+                          "val_spearman_combined": spearman(-confidence_estimate(np.exp(pv), dv), yv),
                           "val_rmse_log": float(np.sqrt(np.mean((pv - np.log(yv)) ** 2)))})
     assert avg is not None
     return {"state": avg, "mu": mu, "sd": sd}, curve
@@ -170,10 +156,10 @@ def main(argv=None) -> int:
     with torch.no_grad():
         pv = model.err_head(torch.from_numpy(zv)).view(-1).numpy()
     r_folded = spearman(-pv, yv)
-    r_comb = spearman(-combined(np.exp(pv), dv), yv)
+    r_comb = spearman(-confidence_estimate(np.exp(pv), dv), yv)
     # the head's weight in the combination, read on the validation split (the runtime's
     # constant is the value chosen this way on 2026-12-17)
-    weights = {f"{w:.2f}": spearman(-combined(np.exp(pv), dv, w), yv) for w in (1.0, 0.8, 2 / 3, 0.5)}
+    weights = {f"{w:.2f}": spearman(-confidence_estimate(np.exp(pv), dv, w), yv) for w in (1.0, 0.8, 2 / 3, 0.5)}
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
     ck["config"] = cfg.__dict__
     ck["ema"] = model.state_dict()

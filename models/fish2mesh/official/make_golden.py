@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..contract import IMAGENET_MEAN, IMAGENET_STD
 from .port import CONFIGS
 from .random_ckpt import make_state_dict
 
@@ -120,8 +121,8 @@ def official_model(repo: str, cfg, body: OpenBody):
     return net.eval()
 
 
-MEAN = np.array([0.485, 0.456, 0.406], np.float32).reshape(3, 1, 1)
-STD = np.array([0.229, 0.224, 0.225], np.float32).reshape(3, 1, 1)
+MEAN = IMAGENET_MEAN.reshape(3, 1, 1)
+STD = IMAGENET_STD.reshape(3, 1, 1)
 
 
 def normalise(pixels: np.ndarray) -> np.ndarray:

@@ -34,8 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-N_OUT = 229
-SLICES = {"global_orient": (0, 9), "body_pose": (9, 216), "betas": (216, 226), "pred_cam": (226, 229)}
+from ..contract import N_ROTMAT229 as N_OUT  # the output's layout: contract.ROTMAT229_SLICES
+
 
 
 @dataclass(frozen=True)

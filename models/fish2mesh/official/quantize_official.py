@@ -20,6 +20,7 @@ import sys
 import numpy as np
 import onnx
 
+from .. import contract as C
 from ..quantize import bias_adds, calibrate, pick, quantize
 
 
@@ -34,19 +35,19 @@ def main(argv=None):
     ap.add_argument("--calib-n", type=int, default=8)
     a = ap.parse_args(argv)
     m = onnx.load(a.onnx)
-    meta = {p.key: p.value for p in m.metadata_props}
-    if meta.get("fish2mesh.epe") != "image":
-        ap.error(f"{a.onnx}: fish2mesh.epe = {meta.get('fish2mesh.epe')!r}; this tool is for converted official "
+    meta = C.read_metadata(m)
+    if meta.get(C.META_EPE) != "image":
+        ap.error(f"{a.onnx}: {C.META_EPE} = {meta.get(C.META_EPE)!r}; this tool is for converted official "
                  "graphs (epe = image); use models.fish2mesh.quantize for the others")
-    h, w = (int(v) for v in meta["fish2mesh.input_hw"].split(","))
+    h, w = C.input_hw(meta)
     if a.calib_npz:
-        imgs = np.load(a.calib_npz)["image"].astype(np.float32)
+        imgs = np.load(a.calib_npz)[C.INPUT_IMAGE].astype(np.float32)
         if imgs.ndim != 4 or imgs.shape[1:] != (3, h, w):
             ap.error(f"{a.calib_npz}: `image`: expected [K, 3, {h}, {w}], found {list(imgs.shape)}")
-        feeds = [{"image": imgs[i:i + 1]} for i in range(min(len(imgs), a.calib_n))]
+        feeds = [{C.INPUT_IMAGE: imgs[i:i + 1]} for i in range(min(len(imgs), a.calib_n))]
     else:
         rng = np.random.default_rng(0)
-        feeds = [{"image": rng.standard_normal((1, 3, h, w)).astype(np.float32)} for _ in range(a.calib_n)]
+        feeds = [{C.INPUT_IMAGE: rng.standard_normal((1, 3, h, w)).astype(np.float32)} for _ in range(a.calib_n)]
     sel = pick(m, a.select, a.min_weights)
     if not sel:
         ap.error(f"--select {a.select}: no Linear MatMul matches")
@@ -56,13 +57,13 @@ def main(argv=None):
     amax = calibrate(m, names, feeds)
     q = quantize(m, "qlinear", sel, amax, False, fold, calibrate.shapes)
     p = q.metadata_props.add()
-    p.key = "fish2mesh.quant"
+    p.key = C.META_QUANT
     p.value = f"qlinear:per-tensor:{len(sel)} matmuls{':bias folded' if fold else ''}"
     onnx.save(q, a.out)
     import onnxruntime as ort
     f32 = ort.InferenceSession(a.onnx, providers=["CPUExecutionProvider"])
     i8 = ort.InferenceSession(a.out, providers=["CPUExecutionProvider"])
-    ref, got = f32.run(["params"], feeds[0])[0], i8.run(["params"], feeds[0])[0]
+    ref, got = f32.run([C.OUTPUT_PARAMS], feeds[0])[0], i8.run([C.OUTPUT_PARAMS], feeds[0])[0]
     print(json.dumps({"out": a.out, "quantised_matmuls": len(sel), "weights": int(sum(k * n for _, _, k, n in sel)),
                       "bytes": os.path.getsize(a.out),
                       "ort_int8_vs_f32_max_rel": float(np.abs(got - ref).max() / np.abs(ref).max())}))
