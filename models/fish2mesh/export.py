@@ -10,7 +10,6 @@ tract check (`cargo run --release -p f2m-runtime --example tract_latency -- <onn
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import sys
@@ -21,6 +20,7 @@ import torch
 from onnx import numpy_helper
 
 from . import contract as C
+from . import graph
 from .model import VARIANTS, Config, Fish2Mesh, config_with, set_fused
 
 
@@ -44,13 +44,8 @@ def export_onnx(model: Fish2Mesh, path: str, extra_meta: dict[str, str] | None =
     h, w = cfg.input_hw
     image = torch.zeros(1, 3, h, w)
     epe = model.epe_tensor().detach()
-    buf = io.BytesIO()
     set_fused(model, False)  # the explicit attention form (what tract optimises)
-    outputs = model.output_names()
-    with torch.no_grad():
-        torch.onnx.export(model, (image, epe), buf, input_names=[C.INPUT_IMAGE, C.INPUT_EPE],
-                          output_names=outputs, opset_version=C.OPSET, dynamo=False, do_constant_folding=True)
-    m = onnx.load_from_string(buf.getvalue())
+    m = graph.trace(model, (image, epe), [C.INPUT_IMAGE, C.INPUT_EPE], model.output_names())
     if model.epe_table is not None:
         table = model.epe_table.detach().cpu().numpy().astype(np.float32)
     else:  # `none`: the contract's initializer still exists, as an empty table
@@ -58,16 +53,10 @@ def export_onnx(model: Fish2Mesh, path: str, extra_meta: dict[str, str] | None =
     m.graph.initializer.append(numpy_helper.from_array(table, name=C.EPE_TABLE))
     meta = metadata(cfg)
     meta.update(extra_meta or {})
-    del m.metadata_props[:]
-    for k, v in meta.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
-    m.producer_name = "fish2mesh"
-    onnx.checker.check_model(m)
+    graph.stamp(m, meta, "fish2mesh")
     if f16_weights:
         m = f16_weight_storage(m)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    onnx.save(m, path)
+    graph.save(m, path)
     return m
 
 
@@ -75,32 +64,15 @@ def f16_weight_storage(m: onnx.ModelProto, min_elems: int = 1024) -> onnx.ModelP
     """Store the large f32 weights as f16 initializers followed by a `Cast` to f32: the
     same graph (tract folds the casts into f32 constants at load), half the bytes. The
     EPE table initializer stays f32 (the tables tool reads it)."""
-    g = m.graph
-    casts = []
-    keep = []
-    for init in g.initializer:
-        if init.name != C.EPE_TABLE and init.data_type == onnx.TensorProto.FLOAT:
-            arr = numpy_helper.to_array(init)
-            if arr.size >= min_elems:
-                name16 = init.name + ".f16"
-                keep.append(numpy_helper.from_array(arr.astype(np.float16), name=name16))
-                casts.append(onnx.helper.make_node("Cast", [name16], [init.name], to=onnx.TensorProto.FLOAT,
-                                                   name=init.name + ".cast"))
-                continue
-        keep.append(init)
-    del g.initializer[:]
-    g.initializer.extend(keep)
-    nodes = list(g.node)
-    del g.node[:]
-    g.node.extend(casts + nodes)
-    onnx.checker.check_model(m)
-    return m
+    def f16(name, arr):
+        return ([numpy_helper.from_array(arr.astype(np.float16), name=name + ".f16")],
+                onnx.helper.make_node("Cast", [name + ".f16"], [name], to=onnx.TensorProto.FLOAT, name=name + ".cast"))
+
+    return graph.store_large_weights(m, f16, min_elems)
 
 
 def check_ort(model: Fish2Mesh, path: str, seed: int = 0, npz_out: str | None = None) -> float:
     """Max relative error |ort - torch| / max|torch| on a random normalised image."""
-    import onnxruntime as ort
-
     cfg = model.cfg
     g = torch.Generator().manual_seed(seed)
     image = torch.randn(1, 3, *cfg.input_hw, generator=g)
@@ -111,14 +83,10 @@ def check_ort(model: Fish2Mesh, path: str, seed: int = 0, npz_out: str | None = 
         ref = model(image, epe)
         ref = ref[0] if isinstance(ref, tuple) else ref
         ref = ref.numpy()
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    # Basic level: no DequantizeLinear+MatMul fusion into int8 kernels, so a graph with
-    # int8-stored weights is computed in f32 as written.
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
-    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    # Basic level: int8-stored weights (the test fixture) are computed in f32 as written.
+    sess = graph.session(path, "basic")
     out = sess.run([C.OUTPUT_PARAMS], {C.INPUT_IMAGE: image.numpy(), C.INPUT_EPE: epe.numpy()})[0]
-    rel = float(np.abs(out - ref).max() / max(np.abs(ref).max(), 1e-12))
+    rel = graph.max_rel(out, ref)
     if npz_out:
         np.savez(npz_out, image=image.numpy(), epe=epe.numpy(), params=ref.astype(np.float32))
     return rel
@@ -163,10 +131,7 @@ def main(argv=None):
     rel = check_ort(model, a.out, npz_out=a.check_npz)
     size = os.path.getsize(a.out)
     print(json.dumps({"out": a.out, "bytes": size, "ort_vs_torch_max_rel": rel, "config": model.cfg.__dict__}, default=str))
-    if rel > a.rtol:
-        print(f"onnxruntime differs from PyTorch: max rel {rel:.3g} > {a.rtol}", file=sys.stderr)
-        return 1
-    return 0
+    return graph.parity_status(rel, a.rtol, "onnxruntime differs from PyTorch")
 
 
 if __name__ == "__main__":

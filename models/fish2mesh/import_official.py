@@ -21,7 +21,6 @@ counter-clockwise (ffmpeg `transpose=2`).
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import sys
@@ -31,6 +30,7 @@ import onnx
 import torch
 
 from . import contract as C
+from . import graph
 from .official.checkpoint import CheckpointError, load_official
 from .official.port import CONFIGS, OfficialFish2Mesh, window_bias
 
@@ -63,20 +63,10 @@ def metadata(model: OfficialFish2Mesh, variant: str, fov_deg, rot_deg: int, cent
 def export_onnx(model: OfficialFish2Mesh, path: str, meta: dict) -> onnx.ModelProto:
     model = model.eval().float()
     image = torch.zeros(1, 3, model.cfg.img, model.cfg.img)
-    buf = io.BytesIO()
-    with torch.no_grad():
-        torch.onnx.export(model, (image,), buf, input_names=[C.INPUT_IMAGE],
-                          output_names=[C.OUTPUT_PARAMS], opset_version=C.OPSET, dynamo=False, do_constant_folding=True)
-    m = onnx.load_from_string(buf.getvalue())
+    m = graph.trace(model, (image,), [C.INPUT_IMAGE], [C.OUTPUT_PARAMS])
     compact_masks(m, model)
-    del m.metadata_props[:]
-    for k, v in meta.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
-    m.producer_name = "fish2mesh.import_official"
-    onnx.checker.check_model(m)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    onnx.save(m, path)
+    graph.stamp(m, meta, "fish2mesh.import_official")
+    graph.save(m, path)
     return m
 
 
@@ -127,17 +117,12 @@ def compact_masks(m: onnx.ModelProto, model: OfficialFish2Mesh) -> int:
 
 def check_ort(model: OfficialFish2Mesh, path: str, seed: int = 0) -> float:
     """Max |ort - port| / max|port| on a seeded normalised image."""
-    import onnxruntime as ort
-
     g = torch.Generator().manual_seed(seed)
     image = torch.randn(1, 3, model.cfg.img, model.cfg.img, generator=g)
     with torch.no_grad():
         ref = model(image).numpy()
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
-    out = sess.run([C.OUTPUT_PARAMS], {C.INPUT_IMAGE: image.numpy()})[0]
-    return float(np.abs(out - ref).max() / max(np.abs(ref).max(), 1e-12))
+    out = graph.session(path).run([C.OUTPUT_PARAMS], {C.INPUT_IMAGE: image.numpy()})[0]
+    return graph.max_rel(out, ref)
 
 
 def parse_pair(s: str, what: str) -> tuple[float, float]:
@@ -178,10 +163,7 @@ def main(argv=None):
     report.update({"out": a.out, "bytes": os.path.getsize(a.out), "variant": variant,
                    "ort_vs_port_max_rel": rel})
     print(json.dumps(report, indent=1, default=str))
-    if rel > a.rtol:
-        print(f"error: onnxruntime differs from the port: max rel {rel:.3g} > {a.rtol}", file=sys.stderr)
-        return 1
-    return 0
+    return graph.parity_status(rel, a.rtol, "error: onnxruntime differs from the port")
 
 
 if __name__ == "__main__":

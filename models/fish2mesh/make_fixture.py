@@ -23,6 +23,7 @@ import torch
 from onnx import helper, numpy_helper
 
 from . import contract as C
+from . import graph
 from .export import check_ort, export_onnx
 from .model import VARIANTS, Fish2Mesh, config_with
 
@@ -30,26 +31,13 @@ MIN_ELEMS = 1024
 
 
 def int8_weight_storage(m: onnx.ModelProto) -> onnx.ModelProto:
-    g = m.graph
-    deq, keep = [], []
-    for init in g.initializer:
-        a = numpy_helper.to_array(init)
-        if init.name != C.EPE_TABLE and init.data_type == onnx.TensorProto.FLOAT and a.size >= MIN_ELEMS:
-            s = np.float32(np.abs(a).max() / np.float32(127.0))
-            q = np.clip(np.round(a / s), -127, 127).astype(np.int8)
-            keep += [numpy_helper.from_array(q, init.name + ".q8"),
-                     numpy_helper.from_array(np.array(s, np.float32), init.name + ".scale")]
-            deq.append(helper.make_node("DequantizeLinear", [init.name + ".q8", init.name + ".scale"], [init.name],
-                                        name=init.name + ".dequant"))
-        else:
-            keep.append(init)
-    del g.initializer[:]
-    g.initializer.extend(keep)
-    nodes = list(g.node)
-    del g.node[:]
-    g.node.extend(deq + nodes)
-    onnx.checker.check_model(m)
-    return m
+    def int8(name, a):
+        s = np.float32(np.abs(a).max() / np.float32(127.0))
+        q = np.clip(np.round(a / s), -127, 127).astype(np.int8)
+        return ([numpy_helper.from_array(q, name + ".q8"), numpy_helper.from_array(np.array(s, np.float32), name + ".scale")],
+                helper.make_node("DequantizeLinear", [name + ".q8", name + ".scale"], [name], name=name + ".dequant"))
+
+    return graph.store_large_weights(m, int8, MIN_ELEMS)
 
 
 def round_params_to_int8_grid(model: Fish2Mesh):

@@ -29,6 +29,7 @@ import onnx
 from onnx import helper, numpy_helper, TensorProto
 
 from . import contract as C
+from . import graph
 
 
 def _inits(g):
@@ -49,18 +50,13 @@ def linear_matmuls(m: onnx.ModelProto):
 
 def calibrate(m: onnx.ModelProto, names: list[str], feeds: list[dict[str, np.ndarray]]) -> dict[str, float]:
     """max |value| of each named tensor over the calibration feeds (onnxruntime)."""
-    import onnxruntime as ort
-
     mm = onnx.ModelProto()
     mm.CopyFrom(m)
     have = {o.name for o in mm.graph.output}
     for n in names:
         if n not in have:
             mm.graph.output.append(helper.make_tensor_value_info(n, TensorProto.FLOAT, None))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-    sess = ort.InferenceSession(mm.SerializeToString(), so, providers=["CPUExecutionProvider"])
+    sess = graph.session(mm.SerializeToString(), "none")
     amax = {n: 0.0 for n in names}
     shapes = {}
     for f in feeds:
@@ -266,11 +262,7 @@ def main(argv=None):
                f"{':bias folded' if fold else ''}")
     onnx.save(q, a.out)
     if a.check_npz:
-        import onnxruntime as ort
-
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = 1
-        sess = ort.InferenceSession(a.out, so, providers=["CPUExecutionProvider"])
+        sess = graph.session(a.out)
         f = feeds[len(feeds) // 2]
         np.savez(a.check_npz, image=f[C.INPUT_IMAGE], epe=f[C.INPUT_EPE], params=sess.run([C.OUTPUT_PARAMS], f)[0])
     print(json.dumps({"out": a.out, "form": a.form, "quantised_matmuls": len(sel),

@@ -35,15 +35,12 @@ from .train import Split, decode, predict
 
 def onnx_outputs(path: str, split: Split):
     import onnx
-    import onnxruntime as ort
 
+    from .graph import session
     from .quantize import epe_input
 
     epe = epe_input(onnx.load(path))
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
-    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    sess = session(path, "basic")
     names = [o.name for o in sess.get_outputs()]
     want = [OUTPUT_PARAMS] + [k for k in (OUTPUT_JOINTS_AUX, OUTPUT_ERROR_MM) if k in names]
     ps, ja, em = [], [], []

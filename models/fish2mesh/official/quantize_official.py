@@ -21,6 +21,7 @@ import numpy as np
 import onnx
 
 from .. import contract as C
+from .. import graph
 from ..quantize import bias_adds, calibrate, pick, quantize
 
 
@@ -60,13 +61,11 @@ def main(argv=None):
     p.key = C.META_QUANT
     p.value = f"qlinear:per-tensor:{len(sel)} matmuls{':bias folded' if fold else ''}"
     onnx.save(q, a.out)
-    import onnxruntime as ort
-    f32 = ort.InferenceSession(a.onnx, providers=["CPUExecutionProvider"])
-    i8 = ort.InferenceSession(a.out, providers=["CPUExecutionProvider"])
+    f32, i8 = graph.session(a.onnx, threads=0), graph.session(a.out, threads=0)
     ref, got = f32.run([C.OUTPUT_PARAMS], feeds[0])[0], i8.run([C.OUTPUT_PARAMS], feeds[0])[0]
     print(json.dumps({"out": a.out, "quantised_matmuls": len(sel), "weights": int(sum(k * n for _, _, k, n in sel)),
                       "bytes": os.path.getsize(a.out),
-                      "ort_int8_vs_f32_max_rel": float(np.abs(got - ref).max() / np.abs(ref).max())}))
+                      "ort_int8_vs_f32_max_rel": graph.max_rel(got, ref)}))
     return 0
 
 
