@@ -17,14 +17,13 @@ the image at all.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import numpy as np
 import torch
 
 from .body import JointDecoder, load_body_npz
-from .metrics import mpjpe, pa_mpjpe
+from .metrics import emit, joint_errors, similarity_align
 from .train import Split
 
 
@@ -63,12 +62,11 @@ def main(argv=None):
     r = {"split": a.split, "n": n}
     rot = np.broadcast_to(mean_rot, (n, 24, 3, 3)).copy()
     p = joints(rot, np.broadcast_to(mean_beta, (n, 10)), np.broadcast_to(mean_t, (n, 3)))
-    r["mean"] = {"mpjpe_mm": mpjpe(p, gt), "pa_mpjpe_mm": pa_mpjpe(p, gt)}
+    r["mean"] = joint_errors(p, gt)
     rot[:, 0] = te.rotmats[:, 0]
     p = joints(rot, np.broadcast_to(mean_beta, (n, 10)), te.cam_t_m.astype(np.float64))
-    r["mean-local"] = {"mpjpe_mm": mpjpe(p, gt), "pa_mpjpe_mm": pa_mpjpe(p, gt)}
+    r["mean-local"] = joint_errors(p, gt)
     if a.nn:
-        from .metrics import similarity_align
         rng = np.random.default_rng(0)
         idx = rng.choice(len(tr.betas), min(a.nn_train, len(tr.betas)), replace=False)
         cand = tr.joints_in_cam_m[idx].astype(np.float64) * 1000
@@ -82,10 +80,7 @@ def main(argv=None):
             gg = np.broadcast_to(g, (len(top), 24, 3))
             best[i] = np.linalg.norm(similarity_align(cand[top], gg) - gg, axis=-1).mean(-1).min()
         r["nearest-train"] = {"pa_mpjpe_mm": float(best.mean()), "train_frames": len(idx)}
-    print(json.dumps(r))
-    if a.json:
-        json.dump(r, open(a.json, "w"), indent=1)
-    return 0
+    return emit(r, a.json)
 
 
 if __name__ == "__main__":

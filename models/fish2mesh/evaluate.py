@@ -13,14 +13,13 @@ table and metadata, as the runtime builds it.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import numpy as np
 import torch
 
 from .body import JointDecoder, lbs_vertices, load_body_npz, rot6d_to_matrix
-from .metrics import mpjpe, pa_mpjpe
+from .metrics import emit, joint_errors, mpjpe, pa_mpjpe
 from .train import Split, decode, predict
 
 
@@ -31,7 +30,7 @@ def metrics(params: np.ndarray, split: Split, body, mesh_n: int) -> dict:
     n = len(params)
     pred = joints.numpy().astype(np.float64) * 1000
     gt = split.joints_in_cam_m[:n].astype(np.float64) * 1000
-    r = {"n": n, "mpjpe_mm": mpjpe(pred, gt), "pa_mpjpe_mm": pa_mpjpe(pred, gt)}
+    r = {"n": n, **joint_errors(pred, gt)}
     m = min(mesh_n, n)
     if m:
         vp = lbs_vertices(body, rot[:m].double(), betas[:m].double()).numpy() * 1000
@@ -68,11 +67,7 @@ def main(argv=None):
         src = a.onnx
     else:
         ap.error("--ckpt or --onnx")
-    r = {"source": src, "split": a.split, **metrics(params, split, body, a.mesh_n)}
-    print(json.dumps(r))
-    if a.json:
-        json.dump(r, open(a.json, "w"), indent=1)
-    return 0
+    return emit({"source": src, "split": a.split, **metrics(params, split, body, a.mesh_n)}, a.json)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@ the ground truth before the mean per-point distance is taken.
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .contract import CONFIDENCE_HEAD_WEIGHT
@@ -36,6 +38,20 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
 
 def pa_mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
     return mpjpe(similarity_align(pred, gt), gt)
+
+
+def joint_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """`mpjpe_mm` and `pa_mpjpe_mm` of `pred` against `gt` (`[N,P,3]`, mm)."""
+    return {"mpjpe_mm": mpjpe(pred, gt), "pa_mpjpe_mm": pa_mpjpe(pred, gt)}
+
+
+def emit(result: dict, json_path: str | None) -> int:
+    """A tool's result: one JSON line on stdout, and the file `json_path` when given; 0."""
+    print(json.dumps(result))
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:

@@ -56,7 +56,7 @@ import torch
 from .body import JointDecoder, load_body_npz, matrix_to_rot6d, rot6d_to_matrix
 from .contract import IMAGENET_MEAN, IMAGENET_STD, N_JOINTS, PARAMS_BETAS, PARAMS_CAM_T, PARAMS_ROT6D, ROT6D
 from .lens import equirect_uv, project_kb
-from .metrics import mpjpe, pa_mpjpe
+from .metrics import joint_errors
 from .model import VARIANTS, Fish2Mesh, config_with, set_fused
 
 MEAN = IMAGENET_MEAN * 255.0
@@ -259,7 +259,7 @@ def evaluate(model, split, decoder, n=None, idx_all=None) -> dict[str, float]:
     idx = np.arange(len(params)) if idx_all is None else idx_all
     pred = joints.numpy().astype(np.float64) * 1000.0
     gt = split.joints_in_cam_m[idx].astype(np.float64) * 1000.0
-    r = {"mpjpe_mm": mpjpe(pred, gt), "pa_mpjpe_mm": pa_mpjpe(pred, gt), "n": len(idx)}
+    r = {**joint_errors(pred, gt), "n": len(idx)}
     if split.subject_id is not None:
         r["subjects"] = int(np.unique(split.subject_id[idx]).size)
     return r
@@ -569,7 +569,7 @@ def main(argv=None):
                 row = {"kind": "train", "step": step, "images": state["images"], "loss": loss.item(),
                        "lr": opt.param_groups[0]["lr"], "grad_norm": float(gn),
                        "train_seconds": sec0 + now - t_start, "images_per_s": win_img / max(now - win_t, 1e-9),
-                       "mpjpe_mm": mpjpe(pj, gj), "pa_mpjpe_mm": pa_mpjpe(pj, gj), **parts}
+                       **joint_errors(pj, gj), **parts}
                 win_t, win_img = now, 0
                 log.write(json.dumps(row) + "\n")
                 bar.set_postfix(pa=f"{row['pa_mpjpe_mm']:.0f}", img_s=f"{row['images_per_s']:.1f}")
