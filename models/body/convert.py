@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 # Single-threaded BLAS: the same bits from run to run.
@@ -50,6 +51,9 @@ import scipy.sparse  # noqa: E402
 import scipy.sparse.csgraph  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from npz_io import save_npz_deterministic  # noqa: E402  (this folder's; a script, run by path)
+
 OUT_PATH = HERE / "open_body.npz"
 
 SEED = 20250607
@@ -462,21 +466,6 @@ def joint_errors_mm(R, verts, joints):
 
 
 # ----------------------------------------------------------------------------- output
-
-
-def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Like np.savez_compressed, but with fixed zip timestamps: same arrays, same bytes."""
-    import zipfile
-
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
-    os.replace(tmp, path)
 
 
 def sha256(path: Path) -> str:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
-import zipfile
+import sys
 from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -45,6 +45,8 @@ from smplx.lbs import lbs  # noqa: E402
 ROOT = Path(__file__).resolve().parents[3]
 MODEL = ROOT / "models" / "body" / "open_body.npz"
 OUT = ROOT / "tests" / "golden" / "smpl_parity.npz"
+sys.path.insert(0, str(ROOT / "models" / "body"))
+from npz_io import save_npz_deterministic  # noqa: E402  (numpy only, shared with convert.py)
 
 SEED = 20250608
 N_SETS = 100
@@ -123,19 +125,6 @@ def numpy_lbs(m, betas, pose, transl, eps):
     T = np.einsum("vj,njab->nvab", m["weights"], A)
     verts = np.einsum("nvab,nvb->nva", T[:, :, :3, :3], v_posed) + T[:, :, :3, 3]
     return verts + transl[:, None], joints + transl[:, None]
-
-
-def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """np.savez_compressed with fixed zip timestamps: same arrays, same bytes."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
-    os.replace(tmp, path)
 
 
 def main() -> None:
