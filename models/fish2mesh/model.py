@@ -13,6 +13,7 @@ Variants:
 * `edge`: the real-time configuration chosen by tract latency (docs/model.md).
 * `edge-no-epe`, `edge-learned-2d-pe`: the ablations (EPE input kept in the graph so
   every variant has the same I/O; for `none` the runtime feeds zeros).
+* `tiny`: the edge structure at 32x32, C 16, two stages (the tests' model; not trained).
 """
 from __future__ import annotations
 
@@ -99,6 +100,9 @@ VARIANTS: dict[str, Config] = {
     "edge": _edge(),
     "edge-no-epe": _edge(variant="edge-no-epe", epe="none"),
     "edge-learned-2d-pe": _edge(variant="edge-learned-2d-pe", epe="learned2d"),
+    # the edge structure at toy size, for the tests and smoke runs (seconds on one core)
+    "tiny": _edge(variant="tiny", input_hw=(32, 32), dim=16, depths=(2, 2), heads=(1, 2), drop_path=0.0,
+                  epe_bins=4, head_grid=2),
 }
 
 

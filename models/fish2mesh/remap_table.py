@@ -1,7 +1,8 @@
 """The runtime's fisheye -> equirect remap, in numpy, bit for bit (docs/tables.md).
 
 * `read_table(path)`: a remap table as `f2m tables` writes it (container version 1, kind 1,
-  12-byte entries `x u16, y u16, w [u16; 4]`, weights summing to `1 << 14`).
+  12-byte entries `x u16, y u16, w [u16; 4]`, weights summing to `1 << 14`);
+  `read_epe_index`, `read_epe` the EPE tables of the same container (`read_container`).
 * `build_entries(lens, input_hw, fov_deg)`: the same entries built here in f64 the way
   `f2m_runtime::remap::build_into` / `RemapEntry::for_position` build them (fraction
   rounded half away from zero to 1/128 px per axis, clamp-to-edge within half a pixel of
@@ -29,28 +30,56 @@ FRAC_STEPS = 128
 INVALID = 0xFFFF
 
 
-def read_table(path: str) -> tuple[np.ndarray, int, int]:
-    """`(entries [H,W,6] u16, src_w, src_h)`; checks magic, version, kind, dtype, CRC."""
+# container kinds and dtypes (docs/tables.md): (kind, dtype, ndim, bytes per element)
+REMAP = (1, 6, 2, 12)  # 12-byte remap entries, dims [H, W]
+EPE_INDEX = (2, 4, 1, 2)  # u16, dims [T]
+EPE = (3, 1, 2, 4)  # f32, dims [T, C]
+
+
+def read_container(path: str, expect: tuple[int, int, int, int]) -> tuple[bytes, tuple[int, ...], tuple[int, ...]]:
+    """`(payload, dims, params)` of a table file as `f2m tables` writes it (container
+    version 1); checks magic, version, kind, dtype, ndim, payload length and CRC."""
+    kind_want, dtype_want, ndim_want, elem = expect
     b = open(path, "rb").read()
     if len(b) < 128 or b[:8] != MAGIC:
         raise ValueError(f"{path}: field `magic`: expected {MAGIC!r}")
     version, kind, dtype, ndim = struct.unpack_from("<HHHH", b, 8)
-    dims = struct.unpack_from("<4I", b, 16)
+    dims = struct.unpack_from("<4I", b, 16)[:ndim]
     payload_off, = struct.unpack_from("<I", b, 52)
     payload_len, = struct.unpack_from("<Q", b, 56)
     params = struct.unpack_from("<8I", b, 64)
     crc, = struct.unpack_from("<I", b, 124)
     if version != 1:
         raise ValueError(f"{path}: field `version`: expected 1, found {version}")
-    if kind != 1 or dtype != 6 or ndim != 2:
-        raise ValueError(f"{path}: fields `kind/dtype/ndim`: expected 1/6/2 (remap), found {kind}/{dtype}/{ndim}")
+    if (kind, dtype, ndim) != (kind_want, dtype_want, ndim_want):
+        raise ValueError(f"{path}: fields `kind/dtype/ndim`: expected {kind_want}/{dtype_want}/{ndim_want}, "
+                         f"found {kind}/{dtype}/{ndim}")
     payload = b[payload_off:payload_off + payload_len]
-    if len(payload) != payload_len or payload_len != dims[0] * dims[1] * 12:
-        raise ValueError(f"{path}: field `payload_len`: expected {dims[0] * dims[1] * 12}, found {len(payload)}")
+    want_len = int(np.prod(dims)) * elem
+    if len(payload) != payload_len or payload_len != want_len:
+        raise ValueError(f"{path}: field `payload_len`: expected {want_len}, found {len(payload)}")
     if zlib.crc32(payload, zlib.crc32(b[:124])) != crc:
         raise ValueError(f"{path}: field `crc32`: mismatch")
+    return payload, dims, params
+
+
+def read_table(path: str) -> tuple[np.ndarray, int, int]:
+    """`(entries [H,W,6] u16, src_w, src_h)` of a remap table."""
+    payload, dims, params = read_container(path, REMAP)
     e = np.frombuffer(payload, dtype="<u2").reshape(dims[0], dims[1], 6)
     return e, params[0], params[1]
+
+
+def read_epe_index(path: str) -> np.ndarray:
+    """The EPE index table (kind `epe_index`, u16 `[T]`) as u32."""
+    payload, _, _ = read_container(path, EPE_INDEX)
+    return np.frombuffer(payload, dtype="<u2").astype(np.uint32)
+
+
+def read_epe(path: str) -> np.ndarray:
+    """The EPE tensor table (kind `epe`, f32 `[T, C]`)."""
+    payload, dims, _ = read_container(path, EPE)
+    return np.frombuffer(payload, dtype="<f4").reshape(dims)
 
 
 def _round_half_away(x):

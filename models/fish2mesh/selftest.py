@@ -23,7 +23,7 @@ import torch
 
 from .body import matrix_to_rot6d, rot6d_to_matrix
 from .epe import epe_index
-from .contract import N_PARAMS
+from .contract import N_JOINTS, N_PARAMS
 from .metrics import similarity_align
 from .model import VARIANTS, Fish2Mesh, shifted_window_mask
 
@@ -54,21 +54,9 @@ def read_rust_index(path: str) -> np.ndarray:
     kind 2 `epe_index`, dtype u16, dims `[T]`), CRC checked; or a `.npy`."""
     if path.endswith(".npy"):
         return np.load(path).astype(np.uint32).reshape(-1)
-    import struct
-    import zlib
+    from .remap_table import read_epe_index
 
-    b = open(path, "rb").read()
-    assert b[:8] == b"F2MTABLE", f"{path}: field `magic`: expected F2MTABLE"
-    version, kind, dtype, ndim = struct.unpack_from("<HHHH", b, 8)
-    assert (version, kind, dtype, ndim) == (1, 2, 4, 1), f"{path}: version/kind/dtype/ndim {version, kind, dtype, ndim}, expected (1, 2, 4, 1)"
-    (t,) = struct.unpack_from("<I", b, 16)
-    (off,) = struct.unpack_from("<I", b, 52)
-    (n,) = struct.unpack_from("<Q", b, 56)
-    payload = b[off:off + n]
-    (crc,) = struct.unpack_from("<I", b, 124)
-    assert zlib.crc32(payload, zlib.crc32(b[:124])) == crc, f"{path}: field `crc32`: mismatch"
-    assert n == 2 * t, f"{path}: payload_len {n}, expected {2 * t}"
-    return np.frombuffer(payload, dtype="<u2").astype(np.uint32)
+    return read_epe_index(path)
 
 
 def check_rust(path: str, variant: str):
@@ -118,14 +106,16 @@ def check_mask():
 
 
 def check_shapes():
-    for name in ("edge", "edge-no-epe", "edge-learned-2d-pe"):
+    for name in ("edge", "edge-no-epe", "edge-learned-2d-pe", "tiny"):
         m = Fish2Mesh(VARIANTS[name]).eval()
         c = m.cfg
         epe = m.epe_tensor()
         assert epe.shape == (1, c.n_tokens, c.dim), (name, epe.shape)
         with torch.no_grad():
             out = m(torch.zeros(1, 3, *c.input_hw), epe)
-        assert out.shape == (1, N_PARAMS), (name, out.shape)
+        out = out if isinstance(out, tuple) else (out,)
+        shapes = {"params": (1, N_PARAMS), "joints_aux": (1, N_JOINTS, 3), "error_mm": (1, 1)}
+        assert [tuple(o.shape) for o in out] == [shapes[k] for k in m.output_names()], (name, [o.shape for o in out])
     print("ok graph shapes")
 
 

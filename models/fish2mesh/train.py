@@ -403,6 +403,7 @@ def parse_args(argv=None):
                     help="auto: bf16 autocast only where the hardware has native bf16")
     ap.add_argument("--compile", action="store_true", help="torch.compile the training step")
     ap.add_argument("--ckpt-every", type=int, default=100)
+    ap.add_argument("--log-every", type=int, default=10, help="a `train` row in log.jsonl every N steps")
     ap.add_argument("--val-every", type=int, default=500)
     ap.add_argument("--val-n", type=int, default=None, help="validation frames (default: the whole split)")
     ap.add_argument("--val-split", default="val")
@@ -562,7 +563,7 @@ def main(argv=None):
             state["images"] += a.batch
             win_img += a.batch
             bar.update(1)
-            if step % 10 == 0 and rank == 0:
+            if step % a.log_every == 0 and rank == 0:
                 pj = joints.detach().float().cpu().numpy().astype(np.float64) * 1000
                 gj = b["joints_in_cam_m"].cpu().numpy().astype(np.float64) * 1000
                 now = time.time()

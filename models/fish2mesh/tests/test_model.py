@@ -13,6 +13,8 @@ from models.fish2mesh import train as T
 from models.fish2mesh.epe import epe_index, token_rays_in_cam
 from models.fish2mesh.model import N_PARAMS, VARIANTS, Fish2Mesh, build, config_with, set_fused
 
+from .fake_data import write_split
+
 HERE = os.path.dirname(__file__)
 GOLDEN = os.path.join(HERE, "..", "golden")
 
@@ -76,37 +78,22 @@ def test_schedule_warms_up_then_holds_then_cools_down():
     assert T.lr_at(3010, 1.0, 10, warm_from=3000) == 1.0
 
 
-def _write_split(root: str, name: str, n: int, seed: int, hw=(128, 128)):
-    """A tiny split of the cached-data layout (images.npy, labels.npz, meta.json)."""
-    rng = np.random.default_rng(seed)
-    d = os.path.join(root, name)
-    os.makedirs(d)
-    np.save(os.path.join(d, "images.npy"), rng.integers(0, 255, (n, *hw, 3), dtype=np.uint8))
-    j = rng.normal(0, 0.3, (n, 24, 3)).astype(np.float32) + np.array([0, 0.8, 0.4], np.float32)
-    np.savez(os.path.join(d, "labels.npz"), rotmats=np.tile(np.eye(3, dtype=np.float32), (n, 24, 1, 1)),
-             betas=np.zeros((n, 10), np.float32), cam_t_m=j[:, 0].copy(), joints_in_cam_m=j,
-             joints_2d_px=rng.uniform(0, 256, (n, 24, 2)).astype(np.float32),
-             in_image=np.full(n, (1 << 24) - 1, np.uint32), visible=np.full(n, (1 << 24) - 1, np.uint32),
-             subject_id=np.arange(n) // 4, lens=np.tile(np.array([77, 77, 128, 128, 0, 0, 0, 0], np.float32), (n, 1)),
-             fisheye_wh=np.tile(np.array([256, 256], np.float32), (n, 1)))
-    json.dump({"n": n, "input_hw": list(hw), "fov_deg": [180.0, 180.0]}, open(os.path.join(d, "meta.json"), "w"))
-
-
 def test_training_runs_checkpoints_and_resumes(tmp_path):
     data = str(tmp_path / "data")
-    _write_split(data, "shard_000", 24, 0)
-    _write_split(data, "shard_001", 24, 1)
-    _write_split(data, "val", 16, 2)
+    write_split(data, "shard_000", 24, 0)
+    write_split(data, "shard_001", 24, 1)
+    write_split(data, "val", 16, 2)
     out = str(tmp_path / "run")
     args = ["--data", data, "--train-splits", "shard_*", "--out", out, "--batch", "8", "--threads", "1",
-            "--ckpt-every", "2", "--val-every", "5", "--val-n", "16", "--train-eval-n", "8", "--warmup", "2"]
+            "--ckpt-every", "2", "--val-every", "5", "--val-n", "16", "--train-eval-n", "8", "--warmup", "2",
+            "--log-every", "1"]
     assert T.main(args + ["--steps", "5"]) == 0
     ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
     assert ck["step"] == 5 and ck["images"] == 40
     assert ck["shards"] == ["shard_000", "shard_001"]
     rows = [json.loads(l) for l in open(os.path.join(out, "log.jsonl"))]
     tr = [r for r in rows if r["kind"] == "train"]
-    assert all(np.isfinite(r["loss"]) for r in tr)
+    assert len(tr) == 5 and all(np.isfinite(r["loss"]) for r in tr)
     assert [r for r in rows if r["kind"] == "val"][0]["n"] == 16
     assert T.main(args + ["--steps", "7"]) == 0  # resumes at 5, stops at 7
     ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
