@@ -204,8 +204,7 @@ def losses(out: dict, b, decoder, w):
     width = b["fisheye_wh"][:, None, 0:1]
     p2 = project_kb(joints, lens) / width
     g2 = b["joints_2d_px"] / width
-    m = b["mask_2d"][..., None]
-    l_2d = ((p2 - g2).abs() * m).sum() / (2 * m.sum()).clamp(min=1)
+    l_2d = masked_l1(p2, g2, b["mask_2d"])
     total = w["a"] * (l_smpl + l_orient) + w["b"] * l_3d + w["c"] * l_2d
     parts = {"smpl": l_smpl.item(), "orient": l_orient.item(), "3d": l_3d.item(), "2d": l_2d.item()}
     if "joints_aux" in out and w["w_aux3d"] > 0:
@@ -213,17 +212,19 @@ def losses(out: dict, b, decoder, w):
         l_aux = (ja - gt_rel).abs().mean()
         total = total + w["w_aux3d"] * l_aux
         parts["aux3d"] = l_aux.item()
-    if "heat_uv" in out and w["w_heat"] > 0:
-        mu = b["mask_uv"][..., None]
-        l_heat = ((out["heat_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
-        total = total + w["w_heat"] * l_heat
-        parts["heat"] = l_heat.item()
-    if "pool_uv" in out and w["w_heat"] > 0:
-        mu = b["mask_uv"][..., None]
-        l_pool = ((out["pool_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
-        total = total + w["w_heat"] * l_pool
-        parts["pool"] = l_pool.item()
+    for key, part in (("heat_uv", "heat"), ("pool_uv", "pool")):  # both against the joints' equirect (u, v)
+        if key in out and w["w_heat"] > 0:
+            l_uv = masked_l1(out[key], b["uv_equirect"], b["mask_uv"])
+            total = total + w["w_heat"] * l_uv
+            parts[part] = l_uv.item()
     return total, parts, joints
+
+
+def masked_l1(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean `|a - b|` of `[B, J, 2]` positions over the joints `mask` `[B, J]` marks (0
+    where it marks none)."""
+    m = mask[..., None]
+    return ((a - b).abs() * m).sum() / (2 * m.sum()).clamp(min=1)
 
 
 @torch.no_grad()

@@ -65,8 +65,11 @@ def test_loss_on_a_hand_computed_case():
     heat = uv.clone()
     heat[0, 2, 1] += 0.05  # one heatmap joint off by 0.05 in v
     heat[0, 9, 0] += 1.0  # outside mask_uv: no loss
-    out = {"params": params, "joints_aux": (gt - gt[:, :1]) + torch.tensor([0.0, 0.0, 0.1]) * (torch.arange(24) == 6)[None, :, None],
-           "heat_uv": heat}
+    pool = uv.clone()
+    pool[0, 1, 0] -= 0.02
+    pool[0, 3, 1] += 0.03
+    aux = (gt - gt[:, :1]) + torch.tensor([0.0, 0.0, 0.1]) * (torch.arange(24) == 6)[None, :, None]
+    out = {"params": params, "joints_aux": aux, "heat_uv": heat, "pool_uv": pool}
     w = {"a": 1.0, "b": 5.0, "c": 3.0, "w_beta": 0.1, "j3d_frame": "root", "w_aux3d": 5.0, "w_heat": 5.0}
     total, parts, pred = T.losses(out, b, dec, w)
 
@@ -78,12 +81,13 @@ def test_loss_on_a_hand_computed_case():
         "2d": (10.0 / 256) / (2 * 2),  # |du| / width over 2 joints x 2 coordinates
         "aux3d": 0.1 / 72,
         "heat": 0.05 / (2 * 4),
+        "pool": (0.02 + 0.03) / (2 * 4),
     }
     torch.testing.assert_close(pred, joints)
     for k, v in want.items():
         assert parts[k] == pytest.approx(v, rel=1e-5, abs=1e-7), k
     expect = (1.0 * (want["smpl"] + want["orient"]) + 5.0 * want["3d"] + 3.0 * want["2d"]
-              + 5.0 * want["aux3d"] + 5.0 * want["heat"])
+              + 5.0 * want["aux3d"] + 5.0 * want["heat"] + 5.0 * want["pool"])
     assert float(total) == pytest.approx(expect, rel=1e-5)
     # the camera-frame 3D loss: the same 24 cm, over every joint
     w["j3d_frame"] = "cam"
