@@ -6,7 +6,11 @@ the ground truth before the mean per-point distance is taken.
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
+
+from .contract import CONFIDENCE_HEAD_WEIGHT
 
 
 def similarity_align(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -34,3 +38,33 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
 
 def pa_mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
     return mpjpe(similarity_align(pred, gt), gt)
+
+
+def joint_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """`mpjpe_mm` and `pa_mpjpe_mm` of `pred` against `gt` (`[N,P,3]`, mm)."""
+    return {"mpjpe_mm": mpjpe(pred, gt), "pa_mpjpe_mm": pa_mpjpe(pred, gt)}
+
+
+def emit(result: dict, json_path: str | None) -> int:
+    """A tool's result: one JSON line on stdout, and the file `json_path` when given; 0."""
+    print(json.dumps(result))
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (scipy)."""
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(a, b).statistic)
+
+
+def confidence_estimate(pred_mm: np.ndarray, d_mm: np.ndarray, w: float = CONFIDENCE_HEAD_WEIGHT) -> np.ndarray:
+    """The runtime's error estimate: the weighted geometric mean `pred^w * d^(1-w)` of the
+    error head's prediction and the two heads' disagreement when both exist
+    (`f2m_runtime::pipeline::confidence_from_estimates`), else the head's."""
+    if np.isnan(d_mm).any():
+        return pred_mm
+    return np.maximum(pred_mm, 1e-3) ** w * np.maximum(d_mm, 1e-3) ** (1 - w)

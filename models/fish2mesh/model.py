@@ -13,6 +13,7 @@ Variants:
 * `edge`: the real-time configuration chosen by tract latency (docs/model.md).
 * `edge-no-epe`, `edge-learned-2d-pe`: the ablations (EPE input kept in the graph so
   every variant has the same I/O; for `none` the runtime feeds zeros).
+* `tiny`: the edge structure at 32x32, C 16, two stages (the tests' model; not trained).
 """
 from __future__ import annotations
 
@@ -24,12 +25,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .contract import N_BETAS, N_JOINTS, N_PARAMS, OUTPUT_ERROR_MM, OUTPUT_JOINTS_AUX, OUTPUT_PARAMS
 from .epe import epe_index
-
-N_JOINTS = 24
-N_BETAS = 10
-N_PARAMS = N_JOINTS * 6 + N_BETAS + 3
-assert N_PARAMS == 157
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,6 +100,9 @@ VARIANTS: dict[str, Config] = {
     "edge": _edge(),
     "edge-no-epe": _edge(variant="edge-no-epe", epe="none"),
     "edge-learned-2d-pe": _edge(variant="edge-learned-2d-pe", epe="learned2d"),
+    # the edge structure at toy size, for the tests and smoke runs (seconds on one core)
+    "tiny": _edge(variant="tiny", input_hw=(32, 32), dim=16, depths=(2, 2), heads=(1, 2), drop_path=0.0,
+                  epe_bins=4, head_grid=2),
 }
 
 
@@ -368,11 +368,11 @@ class Fish2Mesh(nn.Module):
     def output_names(self) -> list[str]:
         """The graph's outputs, in order: `params`, then `joints_aux` and `error_mm` when
         the model has those heads."""
-        names = ["params"]
+        names = [OUTPUT_PARAMS]
         if self.export_aux and self.head_joints is not None:
-            names.append("joints_aux")
+            names.append(OUTPUT_JOINTS_AUX)
         if self.err_head is not None:
-            names.append("error_mm")
+            names.append(OUTPUT_ERROR_MM)
         return names
 
     def forward(self, image, epe):
@@ -380,8 +380,7 @@ class Fish2Mesh(nn.Module):
         names = self.output_names()
         if len(names) == 1:
             return out["params"]
-        return tuple(out["params"] if k == "params" else out["joints_aux"] if k == "joints_aux"
-                     else out["log_err_mm"].exp() for k in names)
+        return tuple(out["log_err_mm"].exp() if k == OUTPUT_ERROR_MM else out[k] for k in names)
 
     def forward_train(self, image, epe, heat: bool = True) -> dict[str, torch.Tensor]:
         """`params` [B,157]; `joints_aux` [B,24,3] (pelvis-relative, metres) when the

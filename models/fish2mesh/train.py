@@ -54,12 +54,13 @@ import numpy as np
 import torch
 
 from .body import JointDecoder, load_body_npz, matrix_to_rot6d, rot6d_to_matrix
-from .lens import project_kb
-from .metrics import mpjpe, pa_mpjpe
+from .contract import IMAGENET_MEAN, IMAGENET_STD, N_JOINTS, PARAMS_BETAS, PARAMS_CAM_T, PARAMS_ROT6D, ROT6D
+from .lens import equirect_uv, project_kb
+from .metrics import joint_errors
 from .model import VARIANTS, Fish2Mesh, config_with, set_fused
 
-MEAN = np.array([0.485, 0.456, 0.406], np.float32) * 255.0
-STD = np.array([0.229, 0.224, 0.225], np.float32) * 255.0
+MEAN = IMAGENET_MEAN * 255.0
+STD = IMAGENET_STD * 255.0
 
 
 # ------------------------------------------------------------------------------ hardware
@@ -134,7 +135,7 @@ class Split:
         self.lens = lab["lens"][:n].astype(np.float32)  # fx fy cx cy k1..k4
         self.fisheye_wh = lab["fisheye_wh"][:n].astype(np.float32)
         j2d = lab["joints_2d_px"][:n].astype(np.float32)
-        bits = lab["in_image"][:n].astype(np.uint64)[:, None] >> np.arange(24, dtype=np.uint64)[None]
+        bits = lab["in_image"][:n].astype(np.uint64)[:, None] >> np.arange(N_JOINTS, dtype=np.uint64)[None]
         self.mask_2d = ((bits & 1) == 1) & np.isfinite(j2d).all(-1)
         self.joints_2d_px = np.nan_to_num(j2d)
         fov = self.meta[0].get("fov_deg", [180.0, 180.0])
@@ -161,20 +162,6 @@ class Split:
         }
 
 
-def equirect_uv(joints_in_cam_m: np.ndarray, fov_deg) -> tuple[np.ndarray, np.ndarray]:
-    """Joints -> equirect (u, v) in [0, 1] of the model's input (the inverse of
-    `epe.token_rays_in_cam`: lambda = atan2(x, z), phi = asin(-y / |p|)), and whether the
-    joint is inside the view."""
-    p = joints_in_cam_m.astype(np.float64)
-    r = np.linalg.norm(p, axis=-1).clip(1e-9)
-    lam = np.arctan2(p[..., 0], p[..., 2])
-    phi = np.arcsin(np.clip(-p[..., 1] / r, -1, 1))
-    u = lam / np.deg2rad(fov_deg[0]) + 0.5
-    v = 0.5 - phi / np.deg2rad(fov_deg[1])
-    inside = (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1) & (r > 0.05)
-    return np.stack([u, v], -1).astype(np.float32), inside
-
-
 def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Photometric augmentation only (geometry is the EPE's): exposure and colour gain,
     offset, gamma, sensor noise, 10% greyscale."""
@@ -195,9 +182,9 @@ def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 # ------------------------------------------------------------------------------ loss
 def decode(params: torch.Tensor, decoder: JointDecoder):
     params = params.float()
-    rot = rot6d_to_matrix(params[:, :144].reshape(-1, 24, 6))
-    betas = params[:, 144:154]
-    cam_t = params[:, 154:157]
+    rot = rot6d_to_matrix(params[:, PARAMS_ROT6D].reshape(-1, N_JOINTS, ROT6D))
+    betas = params[:, PARAMS_BETAS]
+    cam_t = params[:, PARAMS_CAM_T]
     joints = decoder(rot, betas) + cam_t[:, None, :]
     return rot, betas, cam_t, joints
 
@@ -217,8 +204,7 @@ def losses(out: dict, b, decoder, w):
     width = b["fisheye_wh"][:, None, 0:1]
     p2 = project_kb(joints, lens) / width
     g2 = b["joints_2d_px"] / width
-    m = b["mask_2d"][..., None]
-    l_2d = ((p2 - g2).abs() * m).sum() / (2 * m.sum()).clamp(min=1)
+    l_2d = masked_l1(p2, g2, b["mask_2d"])
     total = w["a"] * (l_smpl + l_orient) + w["b"] * l_3d + w["c"] * l_2d
     parts = {"smpl": l_smpl.item(), "orient": l_orient.item(), "3d": l_3d.item(), "2d": l_2d.item()}
     if "joints_aux" in out and w["w_aux3d"] > 0:
@@ -226,17 +212,19 @@ def losses(out: dict, b, decoder, w):
         l_aux = (ja - gt_rel).abs().mean()
         total = total + w["w_aux3d"] * l_aux
         parts["aux3d"] = l_aux.item()
-    if "heat_uv" in out and w["w_heat"] > 0:
-        mu = b["mask_uv"][..., None]
-        l_heat = ((out["heat_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
-        total = total + w["w_heat"] * l_heat
-        parts["heat"] = l_heat.item()
-    if "pool_uv" in out and w["w_heat"] > 0:
-        mu = b["mask_uv"][..., None]
-        l_pool = ((out["pool_uv"] - b["uv_equirect"]).abs() * mu).sum() / (2 * mu.sum()).clamp(min=1)
-        total = total + w["w_heat"] * l_pool
-        parts["pool"] = l_pool.item()
+    for key, part in (("heat_uv", "heat"), ("pool_uv", "pool")):  # both against the joints' equirect (u, v)
+        if key in out and w["w_heat"] > 0:
+            l_uv = masked_l1(out[key], b["uv_equirect"], b["mask_uv"])
+            total = total + w["w_heat"] * l_uv
+            parts[part] = l_uv.item()
     return total, parts, joints
+
+
+def masked_l1(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean `|a - b|` of `[B, J, 2]` positions over the joints `mask` `[B, J]` marks (0
+    where it marks none)."""
+    m = mask[..., None]
+    return ((a - b).abs() * m).sum() / (2 * m.sum()).clamp(min=1)
 
 
 @torch.no_grad()
@@ -272,7 +260,7 @@ def evaluate(model, split, decoder, n=None, idx_all=None) -> dict[str, float]:
     idx = np.arange(len(params)) if idx_all is None else idx_all
     pred = joints.numpy().astype(np.float64) * 1000.0
     gt = split.joints_in_cam_m[idx].astype(np.float64) * 1000.0
-    r = {"mpjpe_mm": mpjpe(pred, gt), "pa_mpjpe_mm": pa_mpjpe(pred, gt), "n": len(idx)}
+    r = {**joint_errors(pred, gt), "n": len(idx)}
     if split.subject_id is not None:
         r["subjects"] = int(np.unique(split.subject_id[idx]).size)
     return r
@@ -416,6 +404,7 @@ def parse_args(argv=None):
                     help="auto: bf16 autocast only where the hardware has native bf16")
     ap.add_argument("--compile", action="store_true", help="torch.compile the training step")
     ap.add_argument("--ckpt-every", type=int, default=100)
+    ap.add_argument("--log-every", type=int, default=10, help="a `train` row in log.jsonl every N steps")
     ap.add_argument("--val-every", type=int, default=500)
     ap.add_argument("--val-n", type=int, default=None, help="validation frames (default: the whole split)")
     ap.add_argument("--val-split", default="val")
@@ -575,14 +564,14 @@ def main(argv=None):
             state["images"] += a.batch
             win_img += a.batch
             bar.update(1)
-            if step % 10 == 0 and rank == 0:
+            if step % a.log_every == 0 and rank == 0:
                 pj = joints.detach().float().cpu().numpy().astype(np.float64) * 1000
                 gj = b["joints_in_cam_m"].cpu().numpy().astype(np.float64) * 1000
                 now = time.time()
                 row = {"kind": "train", "step": step, "images": state["images"], "loss": loss.item(),
                        "lr": opt.param_groups[0]["lr"], "grad_norm": float(gn),
                        "train_seconds": sec0 + now - t_start, "images_per_s": win_img / max(now - win_t, 1e-9),
-                       "mpjpe_mm": mpjpe(pj, gj), "pa_mpjpe_mm": pa_mpjpe(pj, gj), **parts}
+                       **joint_errors(pj, gj), **parts}
                 win_t, win_img = now, 0
                 log.write(json.dumps(row) + "\n")
                 bar.set_postfix(pa=f"{row['pa_mpjpe_mm']:.0f}", img_s=f"{row['images_per_s']:.1f}")
