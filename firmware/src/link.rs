@@ -162,7 +162,7 @@ impl Link {
         }
         match spec {
             LinkSpec::Osc { protocol, peer } => OscLink::connect(*protocol, peer, osc)
-                .map(|link| Link::Osc { link, origin_ns: f2m_runtime::link::clock::monotonic_now_ns() })
+                .map(|link| Link::Osc { link, origin_ns: f2m_runtime::clock::monotonic_now_ns() })
                 .map_err(|e| e.to_string()),
             LinkSpec::Udp { peer } => UdpLink::connect(peer)
                 .map(|u| {

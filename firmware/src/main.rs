@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use f2m_runtime::frame::PixelFormat;
-use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::{Heartbeat, Message, Status, TrackingState};
 use f2m_runtime::pipeline::Pose;
 

@@ -206,7 +206,7 @@ impl FrameSource for RecordingSource {
             layout: meta.layout,
             bytes: frame.payload,
             seq: meta.v4l2_sequence,
-            ts_capture_ns: crate::link::clock::monotonic_now_ns(),
+            ts_capture_ns: crate::clock::monotonic_now_ns(),
             gap,
         });
         SourceEvent::Frame

@@ -8,6 +8,8 @@
 //!   per-frame application. Table building is `no_std`; frame decoding needs `std`.
 //! - [`epe`]: the Egocentric Position Embedding index table (paper eqs. 5-6). `no_std`.
 //! - [`table`]: the versioned, checksummed container in which tables are stored in flash.
+//! - Leaves that every layer may use: [`hash`] (FNV-1a 64: fingerprints, model ids),
+//!   [`checksum`] (the CRC-32 of every container) and `clock` (`std`: the timestamp clock).
 //! - [`smpl`]: rotation helpers, the compact joint decoder (`no_std`, no allocation) and
 //!   full-mesh linear blend skinning (`std`).
 //! - [`link`]: the joints packet (`Packet`/`Repr`) and COBS byte framing. `no_std`; the
@@ -21,20 +23,19 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_op_in_unsafe_fn)]
 
-/// CRC-32 (ISO-HDLC, as zlib and Ethernet) of every checked container: link packets,
-/// tables and the joint decoder blob (recordings use the same CRC with a slice-by-16
-/// table for throughput, `recording::wire`).
-pub(crate) const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-
+pub mod checksum;
 pub mod epe;
 pub mod filter;
 pub mod frame;
+pub mod hash;
 pub mod lens;
 pub mod link;
 pub mod remap;
 pub mod smpl;
 pub mod table;
 
+#[cfg(feature = "std")]
+pub mod clock;
 #[cfg(feature = "std")]
 pub mod metrics;
 #[cfg(feature = "std")]

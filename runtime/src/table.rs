@@ -19,7 +19,7 @@
 //! Parsing and encoding into a caller buffer are `no_std`; [`TableFile`] and
 //! [`encode_vec`] need `std`.
 
-use crate::remap::RemapEntry;
+pub use crate::hash::Fnv1a64;
 
 /// File magic, bytes `[0, 8)`.
 pub const MAGIC: [u8; 8] = *b"F2MTABLE";
@@ -33,8 +33,6 @@ pub const PAYLOAD_ALIGN: usize = 64;
 pub const N_PARAMS: usize = 8;
 
 const _: () = assert!(HEADER_LEN % PAYLOAD_ALIGN == 0);
-const _: () = assert!(core::mem::size_of::<RemapEntry>() == 12);
-const _: () = assert!(core::mem::align_of::<RemapEntry>() <= PAYLOAD_ALIGN);
 
 /// Byte offsets of the header fields.
 mod field {
@@ -56,7 +54,7 @@ mod field {
 }
 
 /// CRC-32/ISO-HDLC (zlib's `crc32`).
-use crate::CRC32;
+use crate::checksum::CRC32;
 
 /// What a table holds. A `u16` newtype so that readers accept kinds they do not know.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -101,7 +99,7 @@ pub enum DType {
     I8 = 3,
     U16 = 4,
     U32 = 5,
-    /// [`RemapEntry`], 12 bytes.
+    /// `remap::RemapEntry`, 12 bytes (`repr(C)`, six `u16`).
     RemapEntry = 6,
     U8 = 7,
 }
@@ -126,11 +124,12 @@ impl DType {
             DType::F32 | DType::U32 => 4,
             DType::F16 | DType::U16 => 2,
             DType::I8 | DType::U8 => 1,
-            DType::RemapEntry => core::mem::size_of::<RemapEntry>(),
+            DType::RemapEntry => 12,
         }
     }
 
-    const fn align(self) -> usize {
+    /// Alignment a zero-copy view of this dtype needs.
+    pub const fn align(self) -> usize {
         match self {
             DType::F32 | DType::U32 => 4,
             DType::F16 | DType::U16 | DType::RemapEntry => 2,
@@ -532,16 +531,11 @@ impl<'a> Table<'a> {
     }
 
     pub fn as_f32(&self) -> Result<&'a [f32], TableError> {
-        self.view_check(DType::F32)?;
-        // SAFETY: dtype, alignment and length (payload_len = count * 4) were checked; every
-        // bit pattern is a valid f32; the target is little-endian like the payload.
-        Ok(unsafe { cast_slice(self.payload) })
+        self.view()
     }
 
     pub fn as_f16(&self) -> Result<&'a [half::f16], TableError> {
-        self.view_check(DType::F16)?;
-        // SAFETY: as `as_f32`; `half::f16` is a `repr(transparent)` u16.
-        Ok(unsafe { cast_slice(self.payload) })
+        self.view()
     }
 
     /// The quantised values and their scale (`value = q * scale`).
@@ -557,21 +551,22 @@ impl<'a> Table<'a> {
     }
 
     pub fn as_u16(&self) -> Result<&'a [u16], TableError> {
-        self.view_check(DType::U16)?;
-        // SAFETY: as `as_f32`.
-        Ok(unsafe { cast_slice(self.payload) })
+        self.view()
     }
 
     pub fn as_u32(&self) -> Result<&'a [u32], TableError> {
-        self.view_check(DType::U32)?;
-        // SAFETY: as `as_f32`.
-        Ok(unsafe { cast_slice(self.payload) })
+        self.view()
     }
 
-    pub fn as_remap_entries(&self) -> Result<&'a [RemapEntry], TableError> {
-        self.view_check(DType::RemapEntry)?;
-        // SAFETY: as `as_f32`; `RemapEntry` is `repr(C)` of six u16 without padding, every
-        // bit pattern is valid (bounds are validated by `RemapTable::new`).
+    /// The payload as a slice of `T`, zero-copy, after checking dtype and alignment: the
+    /// view for element types that other modules define (`remap::RemapEntry`), so that
+    /// the container names none of them.
+    pub fn view<T: Element>(&self) -> Result<&'a [T], TableError> {
+        self.view_check(T::DTYPE)?;
+        // SAFETY: `Element`'s contract: `T` is plain old data of `T::DTYPE`'s size and
+        // alignment; the dtype and the pointer's alignment were just checked, the length
+        // (payload_len = count * size) at parse, and the target is little-endian like the
+        // payload.
         Ok(unsafe { cast_slice(self.payload) })
     }
 }
@@ -585,6 +580,31 @@ unsafe fn cast_slice<T>(bytes: &[u8]) -> &[T] {
     let n = bytes.len() / core::mem::size_of::<T>();
     // SAFETY: the caller guarantees alignment and validity; `n` elements fit in `bytes`.
     unsafe { core::slice::from_raw_parts(bytes.as_ptr().cast::<T>(), n) }
+}
+
+/// An element type a table payload can be viewed as ([`Table::view`]).
+///
+/// # Safety
+/// `T` must be plain old data: no padding, every bit pattern valid, little-endian fields,
+/// `size_of::<T>() == DTYPE.size()` and `align_of::<T>() <= DTYPE.align()` (so at most
+/// [`PAYLOAD_ALIGN`]).
+pub unsafe trait Element: Copy {
+    const DTYPE: DType;
+}
+
+// SAFETY: primitive little-endian numbers (`half::f16` is a `repr(transparent)` u16) of
+// their dtype's size; every bit pattern is valid.
+unsafe impl Element for f32 {
+    const DTYPE: DType = DType::F32;
+}
+unsafe impl Element for half::f16 {
+    const DTYPE: DType = DType::F16;
+}
+unsafe impl Element for u16 {
+    const DTYPE: DType = DType::U16;
+}
+unsafe impl Element for u32 {
+    const DTYPE: DType = DType::U32;
 }
 
 /// Bytes a table with `payload_len` payload bytes takes.
@@ -681,20 +701,6 @@ pub fn u16_payload(v: &[u16]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Little-endian payload bytes of remap entries (std).
-#[cfg(feature = "std")]
-pub fn remap_payload(v: &[RemapEntry]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(core::mem::size_of_val(v));
-    for e in v {
-        out.extend_from_slice(&e.x.to_le_bytes());
-        out.extend_from_slice(&e.y.to_le_bytes());
-        for w in e.w {
-            out.extend_from_slice(&w.to_le_bytes());
-        }
-    }
-    out
-}
-
 /// Bytes aligned to 64, so that an `include_bytes!` table's payload can be viewed in
 /// place. Made by [`include_table!`].
 #[repr(C, align(64))]
@@ -768,52 +774,6 @@ impl TableFile {
             header: self.header,
             payload: self.map.get(HEADER_LEN..).unwrap_or(&[]),
         }
-    }
-}
-
-// ----------------------------------------------------------------------------------------
-
-/// FNV-1a 64-bit: the hash behind calibration fingerprints and model ids
-/// (offset basis 0xcbf29ce484222325, prime 0x100000001b3).
-#[derive(Debug, Clone, Copy)]
-pub struct Fnv1a64(u64);
-
-impl Default for Fnv1a64 {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Fnv1a64 {
-    pub const fn new() -> Self {
-        Fnv1a64(0xcbf2_9ce4_8422_2325)
-    }
-
-    pub fn bytes(&mut self, b: &[u8]) {
-        for &x in b {
-            self.0 ^= u64::from(x);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-
-    pub fn u64(&mut self, v: u64) {
-        self.bytes(&v.to_le_bytes());
-    }
-
-    /// An f64's little-endian bits, with -0.0 written as 0.0.
-    pub fn f64(&mut self, v: f64) {
-        let v = if v == 0.0 { 0.0 } else { v };
-        self.bytes(&v.to_bits().to_le_bytes());
-    }
-
-    pub fn f64s(&mut self, v: &[f64]) {
-        for &x in v {
-            self.f64(x);
-        }
-    }
-
-    pub fn finish(&self) -> u64 {
-        self.0
     }
 }
 
@@ -946,16 +906,5 @@ mod tests {
             reseal(&mut b);
             assert!(Table::parse(&b.0[..n]).is_err(), "field at {at} = {val}");
         }
-    }
-
-    #[test]
-    fn fnv_reference_values() {
-        let mut h = Fnv1a64::new();
-        h.bytes(b"a");
-        assert_eq!(h.finish(), 0xaf63_dc4c_8601_ec8c);
-        let (mut a, mut b) = (Fnv1a64::new(), Fnv1a64::new());
-        a.f64(0.0);
-        b.f64(-0.0);
-        assert_eq!(a.finish(), b.finish());
     }
 }

@@ -5,7 +5,7 @@ mod link_common;
 
 use std::time::{Duration, Instant};
 
-use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::fault::{FaultConfig, FaultInjector};
 use f2m_runtime::link::{
     Arrival, DecodeError, Message, UdpLink, UdpReceiver, UdpRecvError, UdpSendError, MAX_PACKET_LEN,

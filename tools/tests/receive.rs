@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::fault::TrickleSink;
 use f2m_runtime::link::{
     FramedWriter, Heartbeat, Message, Pose, Repr, Status, TrackingState, UdpLink, MAX_PACKET_LEN,

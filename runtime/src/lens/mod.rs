@@ -22,7 +22,7 @@
 
 use glam::{DMat3, DQuat, DVec2, DVec3, Vec2, Vec3};
 
-use crate::table::Fnv1a64;
+use crate::hash::Fnv1a64;
 
 #[cfg(feature = "std")]
 pub mod file;

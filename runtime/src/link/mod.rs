@@ -16,7 +16,8 @@
 //! - [`stats`]: [`LinkStats`], the receiver's book-keeping (gaps, reordering, duplicates,
 //!   corrupt packets, latency) from sequence numbers and timestamps. `no_std`.
 //! - `udp` (`std`): one packet per datagram, [`UdpLink`] (never blocks) and
-//!   [`UdpReceiver`]; `clock` (`std`): the protocol's timestamp clock.
+//!   [`UdpReceiver`]; `clock` (`std`): the protocol's timestamp clock (the leaf module
+//!   `crate::clock`, re-exported).
 //! - [`avatar`]: the pose in Unity's frame, Humanoid bones (local rotations and offsets)
 //!   and VRChat tracker parts. `no_std`.
 //! - `osc` (`std`): the VMC and VRChat OSC links over UDP (`rosc`), loopback only unless
@@ -37,8 +38,10 @@ pub mod wire;
 #[cfg(feature = "std")]
 pub mod osc;
 
+/// The timestamp clock, a leaf module of its own ([`crate::clock`]); here for the paths
+/// that name it `link::clock`.
 #[cfg(feature = "std")]
-pub mod clock;
+pub use crate::clock;
 #[cfg(feature = "std")]
 pub mod fault;
 #[cfg(feature = "std")]

@@ -14,7 +14,7 @@ use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::Duration;
 
-use super::clock::monotonic_now_ns;
+use crate::clock::monotonic_now_ns;
 use super::secure::{Opener, Rejected, SealError, Sealer, MAX_SEALED_LEN};
 use super::stats::{Accepted, LinkStats};
 use super::wire::{DecodeError, Message, Repr, SequenceCounter, MAX_PACKET_LEN};

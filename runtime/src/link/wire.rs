@@ -118,7 +118,7 @@ const _: () = {
     }
 };
 
-use crate::CRC32;
+use crate::checksum::CRC32;
 
 /// The packet kinds of this version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -4,13 +4,12 @@
 //! offsets here are the same table in code. Parsing never panics: every accessor reads
 //! through `get`, and lengths are checked before a block is built.
 
-use crc::{Crc, Table, CRC_32_ISO_HDLC};
-
 use crate::frame::PixelFormat;
 
-/// CRC-32/ISO-HDLC (zlib's `crc32`, Python's `zlib.crc32`) over the bytes each block names.
-/// Slice-by-16 tables (16 KiB): several times the byte-wise table's speed on a payload.
-pub(crate) const CRC32: Crc<u32, Table<16>> = Crc::<u32, Table<16>>::new(&CRC_32_ISO_HDLC);
+/// CRC-32/ISO-HDLC (zlib's `crc32`, Python's `zlib.crc32`) over the bytes each block names,
+/// [`crate::checksum`]'s slice-by-16 form: several times the byte-wise table's speed on a
+/// payload.
+pub(crate) use crate::checksum::CRC32_SLICE16 as CRC32;
 
 /// File magic: `\x89F2MREC\n` (PNG-style: the high byte and the newline catch text-mode
 /// transfers).

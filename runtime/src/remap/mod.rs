@@ -39,7 +39,7 @@
 use glam::{DVec2, DVec3};
 
 use crate::lens::{Calibration, MAX_SENSOR_PX};
-use crate::table::{Table, TableError, TableKind};
+use crate::table::{DType, Element, Table, TableError, TableKind};
 
 pub mod apply;
 
@@ -69,7 +69,38 @@ pub struct RemapEntry {
 }
 
 const _: () = assert!(core::mem::size_of::<RemapEntry>() == 12);
+const _: () = assert!(core::mem::size_of::<RemapEntry>() == DType::RemapEntry.size());
 const _: () = assert!(core::mem::align_of::<RemapEntry>() == 2);
+const _: () = assert!(core::mem::align_of::<RemapEntry>() <= DType::RemapEntry.align());
+
+// SAFETY: `repr(C)` of six u16 without padding (asserted above: 12 bytes, align 2, the
+// dtype's size and alignment); every bit pattern is valid (bounds are validated by
+// `RemapTable::new`).
+unsafe impl Element for RemapEntry {
+    const DTYPE: DType = DType::RemapEntry;
+}
+
+/// The remap view of a table: the container is generic over its element types
+/// ([`Table::view`]); this names the one this module defines.
+impl<'a> Table<'a> {
+    pub fn as_remap_entries(&self) -> Result<&'a [RemapEntry], TableError> {
+        self.view()
+    }
+}
+
+/// Little-endian payload bytes of remap entries (std).
+#[cfg(feature = "std")]
+pub fn remap_payload(v: &[RemapEntry]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(core::mem::size_of_val(v));
+    for e in v {
+        out.extend_from_slice(&e.x.to_le_bytes());
+        out.extend_from_slice(&e.y.to_le_bytes());
+        for w in e.w {
+            out.extend_from_slice(&w.to_le_bytes());
+        }
+    }
+    out
+}
 
 impl RemapEntry {
     pub const INVALID: RemapEntry = RemapEntry {
@@ -468,7 +499,7 @@ impl<E: AsRef<[RemapEntry]>> RemapTable<E> {
         calibration: u64,
         model: u64,
     ) -> Result<Vec<u8>, RemapError> {
-        use crate::table::{encode_vec, remap_payload, DType, Dims, TableHeader};
+        use crate::table::{encode_vec, Dims, TableHeader};
         let (fh, fv) = spec.fov_mdeg();
         let (cl, ct) = spec.view.center_mdeg();
         let header = TableHeader {

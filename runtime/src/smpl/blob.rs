@@ -30,7 +30,7 @@ pub const BLOB_MAGIC: [u8; 4] = *b"F2MJ";
 /// The blob format version this build reads and writes.
 pub const BLOB_VERSION: u16 = 1;
 
-use crate::CRC32;
+use crate::checksum::CRC32;
 
 mod field {
     use super::{NUM_BETAS, NUM_JOINTS};

@@ -45,7 +45,7 @@ use f2m_runtime::capture::{CameraRequest, FrameSource, SourceEvent, V4lSource};
 use f2m_runtime::frame::{FrameLayout, PixelFormat};
 use f2m_runtime::lens::Calibration;
 use f2m_runtime::handoff::{self, FrameInfo};
-use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::wire::{Message, Repr, MAX_PACKET_LEN};
 use f2m_runtime::pipeline::{Pipeline, Pose};
 use f2m_runtime::recording::Reader;

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::ArgGroup;
-use f2m_runtime::link::clock::monotonic_now_ns;
+use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::secure::keyfile;
 use f2m_runtime::link::{
     Accepted, Arrival, DropCounts, FrameDecoder, LinkStats, Message, Opener, Pose, TrackingState,

@@ -141,17 +141,8 @@ enum Column {
     I64(Vec<i64>),
 }
 
-/// CRC-32 (ISO-HDLC, zip's), bitwise: a few MB of labels per run.
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in data {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
-        }
-    }
-    !c
-}
+/// CRC-32 (ISO-HDLC, zip's): the runtime's.
+use f2m_runtime::checksum::crc32;
 
 /// A stored (uncompressed) zip of `.npy` members, as `np.savez` writes.
 fn write_npz(path: &Path, members: &[(&'static str, Vec<usize>, &Column)]) -> Result<(), TensorError> {
@@ -419,11 +410,6 @@ mod tests {
             assert_eq!(u16::from_le_bytes([h[8], h[9]]) as usize, h.len() - 10);
         }
         assert!(std::str::from_utf8(&npy_header("|u1", &[5])[10..]).unwrap().contains("(5,)"));
-    }
-
-    #[test]
-    fn crc32_check_value() {
-        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
     }
 
     #[test]

@@ -2,6 +2,9 @@
 //! nanoseconds, the clock V4L2 stamps capture buffers with. It never jumps (NTP slews
 //! and steps `CLOCK_REALTIME`, not this), so intervals on one host are exact; it counts
 //! from boot, so values from two hosts cannot be compared.
+//!
+//! A leaf (`std`): the link stamps packets with it, capture stamps frames with it.
+//! `link::clock` re-exports it.
 
 /// Now on `CLOCK_MONOTONIC`, nanoseconds.
 #[cfg(unix)]
