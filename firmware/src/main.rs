@@ -614,7 +614,7 @@ fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
 /// What the send loop gets next: a frame's result, nothing yet, or the end.
 enum Next {
     /// A frame's info and its pose or error, in the order the frames were taken.
-    Frame(FrameInfo, Result<f2m_runtime::link::Pose, String>),
+    Frame(FrameInfo, Result<f2m_runtime::link::LinkPose, String>),
     Idle,
     Closed,
 }
@@ -634,11 +634,11 @@ enum Frames {
     Workers {
         /// The handoff's consumer and how many frames were taken from it.
         consumer: Arc<std::sync::Mutex<(handoff::Consumer, u64)>>,
-        results: std::sync::mpsc::Receiver<(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>)>,
+        results: std::sync::mpsc::Receiver<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, String>)>,
         threads: Vec<std::thread::JoinHandle<()>>,
         /// Results that came before an earlier-taken frame's (at most one per worker;
         /// capacity reserved at start), and the order of the next one to hand out.
-        pending: Vec<(FrameInfo, u64, Result<f2m_runtime::link::Pose, String>)>,
+        pending: Vec<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, String>)>,
         next_order: u64,
     },
 }

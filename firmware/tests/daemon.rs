@@ -35,7 +35,7 @@ fn daemon(port: u16, extra: &[&str]) -> Command {
 }
 
 struct Received {
-    poses: Vec<f2m_runtime::link::Pose>,
+    poses: Vec<f2m_runtime::link::LinkPose>,
     status: u32,
     heartbeats: u32,
     gaps: u64,

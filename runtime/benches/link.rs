@@ -3,7 +3,7 @@
 //! (XChaCha20-Poly1305 + replay window, 796 bytes). `cargo bench -p f2m-runtime --bench link`.
 
 use f2m_runtime::link::secure::{BootId, LinkKey, Opener, Sealer, MAX_SEALED_LEN};
-use f2m_runtime::link::{Message, Pose, Repr, MAX_PACKET_LEN};
+use f2m_runtime::link::{Message, LinkPose, Repr, MAX_PACKET_LEN};
 
 fn main() {
     divan::main();
@@ -17,7 +17,7 @@ fn pose() -> Repr {
     Repr {
         sequence: 7,
         ts_emit_ns: 1_000_000,
-        message: Message::Pose(Pose {
+        message: Message::Pose(LinkPose {
             ts_capture_ns: 990_000,
             confidence: 0.8,
             joints_in_head_m: joints,

@@ -201,7 +201,7 @@ impl PoseFilter {
     }
 
     /// [`PoseFilter::apply`] on a link pose: its head-frame joints and rotations.
-    pub fn apply_link_pose(&mut self, pose: &mut crate::link::Pose) {
+    pub fn apply_link_pose(&mut self, pose: &mut crate::link::LinkPose) {
         let ts = pose.ts_capture_ns;
         self.apply(ts, &mut pose.joints_in_head_m, pose.rotations.as_mut());
     }

@@ -10,6 +10,8 @@
 //!   first) into a caller buffer. YUYV uses BT.601 limited range ("studio swing", V4L2's
 //!   default for YUYV) in the same 20-bit fixed point as OpenCV's
 //!   `cv2.COLOR_YUV2RGB_YUYV`, so the two agree bit for bit.
+//! - [`from_rgb8`] is the inverse for the raw formats (GREY full-range, YUYV
+//!   limited-range BT.601), as the synthetic renderer writes its frames.
 //! - Raw conversions allocate nothing and build `no_std`; MJPEG decoding needs the
 //!   `std` feature (zune-jpeg, which keeps its own scratch buffers).
 
@@ -251,6 +253,49 @@ fn yuyv_pair(q: &[u8], o: &mut [u8]) {
         *g1 = sat_u8((yb + guv) >> SHIFT);
         *b1 = sat_u8((yb + buv) >> SHIFT);
     }
+}
+
+/// The encoder [`from_rgb8`] has no form for this format (MJPEG needs a JPEG encoder).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("encoding RGB8 as {0}: only rgb24, grey and yuyv can be written")]
+pub struct EncodeError(pub PixelFormat);
+
+/// Packed RGB8 -> a raw format in `out` (`out.len() / bytes_per_pixel` pixels; YUYV
+/// takes pixel pairs, so an even count), the inverse of [`to_rgb8`] as a camera would
+/// write it: GREY is full-range BT.601 luma; YUYV is limited-range BT.601 ("studio
+/// swing", V4L2's default), each pair's chroma from the pair's mean colour. f32
+/// arithmetic, rounded to nearest. Allocates nothing, `no_std`. The synthetic renderer
+/// writes its frames with it.
+pub fn from_rgb8(rgb: &[u8], format: PixelFormat, out: &mut [u8]) -> Result<(), EncodeError> {
+    match format {
+        PixelFormat::Rgb24 => {
+            let n = out.len().min(rgb.len());
+            out[..n].copy_from_slice(&rgb[..n]);
+        }
+        PixelFormat::Grey => {
+            for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+                let y = 0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]);
+                *o = (y + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        }
+        PixelFormat::Yuyv => {
+            for (o, p) in out.chunks_exact_mut(4).zip(rgb.chunks_exact(6)) {
+                let (r0, g0, b0) = (f32::from(p[0]), f32::from(p[1]), f32::from(p[2]));
+                let (r1, g1, b1) = (f32::from(p[3]), f32::from(p[4]), f32::from(p[5]));
+                let y = |r: f32, g: f32, b: f32| 16.0 + (65.481 * r + 128.553 * g + 24.966 * b) / 255.0;
+                let (r, g, b) = ((r0 + r1) * 0.5, (g0 + g1) * 0.5, (b0 + b1) * 0.5);
+                let u = 128.0 + (-37.797 * r - 74.203 * g + 112.0 * b) / 255.0;
+                let v = 128.0 + (112.0 * r - 93.786 * g - 18.214 * b) / 255.0;
+                let q = |x: f32| (x + 0.5).clamp(0.0, 255.0) as u8;
+                o[0] = q(y(r0, g0, b0));
+                o[1] = q(u);
+                o[2] = q(y(r1, g1, b1));
+                o[3] = q(v);
+            }
+        }
+        PixelFormat::Mjpeg => return Err(EncodeError(format)),
+    }
+    Ok(())
 }
 
 /// Converts one frame to packed RGB8 in `out` (exactly `layout.rgb8_len()` bytes).

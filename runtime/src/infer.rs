@@ -22,18 +22,19 @@ use std::sync::Arc;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::prelude::*;
 
-/// Length of the `params` output of the `params157` form.
-pub const N_PARAMS: usize = 157;
+/// Length of the `params` output of the `params157` form (the graph contract's constant,
+/// kept with the rest of the contract in [`crate::model::meta`]).
+pub use crate::model::meta::N_PARAMS;
 /// Lengths of `params` the runtime decodes: `params157` and `rotmat229`.
-pub const PARAM_LENS: [usize; 2] = [157, 229];
+pub const PARAM_LENS: [usize; 2] = [N_PARAMS, 229];
 /// The longest of [`PARAM_LENS`].
 pub const MAX_PARAMS: usize = 229;
 /// Name of the optional auxiliary output: f32 `[1, 24, 3]`, the 24 SMPL joints relative
 /// to the pelvis joint, camera-frame axes, metres, from an auxiliary head
 /// (`ARCHITECTURE.md`, "Model graph"). The pipeline's confidence comes from it.
 pub const JOINTS_AUX_OUTPUT: &str = "joints_aux";
-/// Length of the `joints_aux` output.
-pub const N_JOINTS_AUX: usize = 72;
+/// Length of the `joints_aux` output (24 joints x 3).
+pub const N_JOINTS_AUX: usize = 3 * crate::smpl::NUM_JOINTS;
 /// Name of the optional error output: f32 `[1, 1]`, the model's own estimate of this
 /// frame's MPJPE in millimetres (an error head trained on the frozen model,
 /// `models/fish2mesh/train_conf.py`). When present, the pipeline's confidence comes from it.

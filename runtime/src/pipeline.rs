@@ -184,7 +184,7 @@ pub enum PipelineError {
     #[error(transparent)]
     Engine(#[from] EngineError),
     #[error("frame {seq}: {source}")]
-    Frame { seq: u32, source: crate::remap::FrameError },
+    Frame { seq: u32, source: crate::remap::RemapFrameError },
     #[error("frame {seq}: the model output is not a valid pose: {what}")]
     Output { seq: u32, what: String },
     #[error("{path}: {what}")]
@@ -274,7 +274,7 @@ impl Pipeline {
     /// (the others are relative to their parents and unchanged), betas, the in-view mask,
     /// and the confidence ([`CONFIDENCE_UNKNOWN`](crate::link::wire::CONFIDENCE_UNKNOWN)
     /// when the graph has no `joints_aux` output). No allocation.
-    pub fn link_packet(&self, pose: &Pose) -> crate::link::Pose {
+    pub fn link_packet(&self, pose: &Pose) -> crate::link::LinkPose {
         let head_rot = Mat3::from(self.head_from_cam.matrix3);
         let mut joints = [[0.0f32; 3]; NUM_JOINTS];
         for (o, j) in joints.iter_mut().zip(pose.joints_in_head_m.iter()) {
@@ -285,7 +285,7 @@ impl Pipeline {
             let r = if i == 0 { head_rot * *r } else { *r };
             *o = glam::Quat::from_mat3(&r).normalize().to_array();
         }
-        crate::link::Pose {
+        crate::link::LinkPose {
             ts_capture_ns: pose.ts_capture_ns,
             confidence: match pose.confidence {
                 Some(c) if c.is_finite() => c.clamp(0.0, 1.0),

@@ -30,7 +30,7 @@ pub const HEADER_LEN: usize = 128;
 /// Payload alignment guaranteed by the layout (relative to the start of the table).
 pub const PAYLOAD_ALIGN: usize = 64;
 /// Number of kind-specific `u32` parameters in the header.
-pub const N_PARAMS: usize = 8;
+pub const N_HEADER_PARAMS: usize = 8;
 
 const _: () = assert!(HEADER_LEN % PAYLOAD_ALIGN == 0);
 
@@ -216,7 +216,7 @@ pub struct TableHeader {
     /// `model::meta::ModelMeta::model_id` of the model it was made for (0: none).
     pub model: u64,
     /// Kind-specific parameters (see [`TableKind`]).
-    pub params: [u32; N_PARAMS],
+    pub params: [u32; N_HEADER_PARAMS],
 }
 
 impl TableHeader {
@@ -406,7 +406,7 @@ impl<'a> Table<'a> {
         if !scale_ok {
             return Err(TableError::BadScale { found: scale });
         }
-        let mut params = [0u32; N_PARAMS];
+        let mut params = [0u32; N_HEADER_PARAMS];
         for (i, p) in params.iter_mut().enumerate() {
             *p = u32_at(
                 bytes,

@@ -6,15 +6,15 @@ use std::net::UdpSocket;
 
 use f2m_runtime::filter::{FilterParams, PoseFilter};
 use f2m_runtime::link::osc::{OscLink, OscOptions, OscProtocol};
-use f2m_runtime::link::Pose;
+use f2m_runtime::link::LinkPose;
 use glam::{EulerRot, Quat};
 
 #[global_allocator]
 static GLOBAL: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
-fn pose(i: u64) -> Pose {
+fn pose(i: u64) -> LinkPose {
     let t = i as f32 * 0.033;
-    Pose {
+    LinkPose {
         ts_capture_ns: i * 33_333_333,
         confidence: 0.5,
         joints_in_head_m: core::array::from_fn(|j| [0.1 * (t + j as f32).sin(), -0.5, 0.3]),
@@ -37,7 +37,7 @@ fn filter_and_osc_links_allocate_nothing_per_pose() {
     for protocol in [OscProtocol::Vmc, OscProtocol::VrChat] {
         let mut link = OscLink::connect(protocol, &addr, OscOptions::default()).unwrap();
         let mut filter = PoseFilter::new(FilterParams::DEFAULT).unwrap();
-        let mut poses: Vec<Pose> = (0..1010).map(pose).collect();
+        let mut poses: Vec<LinkPose> = (0..1010).map(pose).collect();
         // Warm-up: the first encode sizes nothing (the buffer is reserved at start), but
         // the socket's first send may set things up in the kernel.
         for p in poses.iter_mut().take(10) {

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use f2m_runtime::link::secure::{BootId, DropCounts, LinkKey, Opener, Sealer, MAX_SEALED_LEN};
 use f2m_runtime::link::{
-    Message, Pose, Repr, UdpLink, UdpReceiver, UdpRecvError, MAX_PACKET_LEN,
+    Message, LinkPose, Repr, UdpLink, UdpReceiver, UdpRecvError, MAX_PACKET_LEN,
 };
 
 const WAIT: Option<Duration> = Some(Duration::from_millis(500));
@@ -169,6 +169,6 @@ fn no_forged_or_replayed_pose_is_accepted_and_no_genuine_one_lost() {
     let st = rx.stats();
     assert_eq!((st.received, st.gaps, st.duplicates), (37, 0, 0), "{st:?}");
     assert_eq!(st.restarts, 1, "the restart came from the authenticated boot id");
-    let poses = accepted.iter().filter(|r| matches!(r.message, Message::Pose(Pose { .. }))).count();
+    let poses = accepted.iter().filter(|r| matches!(r.message, Message::Pose(LinkPose { .. }))).count();
     assert!(poses >= 20, "poses accepted: {poses}");
 }

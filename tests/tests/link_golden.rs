@@ -4,8 +4,8 @@
 
 use f2m_runtime::link::fault::TrickleSink;
 use f2m_runtime::link::{
-    FrameDecoder, FramedWriter, Heartbeat, Message, Pose, Repr, Status, TrackingState, BETA_COUNT,
-    JOINT_COUNT, MAX_PACKET_LEN,
+    FrameDecoder, FramedWriter, Heartbeat, Message, LinkPose, Repr, Status, TrackingState, BETA_COUNT,
+    NUM_JOINTS, MAX_PACKET_LEN,
 };
 use serde_json::Value;
 
@@ -38,11 +38,11 @@ fn nested<const N: usize, const M: usize>(v: &Value) -> [[f32; M]; N] {
 fn repr_of(fields: &Value) -> Repr {
     let u = |k: &str| fields[k].as_u64().unwrap();
     let message = match fields["kind"].as_str().unwrap() {
-        "pose" => Message::Pose(Pose {
+        "pose" => Message::Pose(LinkPose {
             ts_capture_ns: u("ts_capture_ns"),
             confidence: fields["confidence"].as_f64().unwrap() as f32,
-            joints_in_head_m: nested::<JOINT_COUNT, 3>(&fields["joints_in_head_m"]),
-            rotations: fields.get("rotations").map(nested::<JOINT_COUNT, 4>),
+            joints_in_head_m: nested::<NUM_JOINTS, 3>(&fields["joints_in_head_m"]),
+            rotations: fields.get("rotations").map(nested::<NUM_JOINTS, 4>),
             betas: fields
                 .get("betas")
                 .map(|b| <[f32; BETA_COUNT]>::try_from(f32s(b)).unwrap()),

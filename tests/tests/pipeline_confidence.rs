@@ -23,7 +23,7 @@ use f2m_runtime::smpl::{BodyModel, JointDecoder};
 
 const RECORDING: &str = "tests/fixtures/replay_small.f2mrec";
 
-fn run(model: &str, mut check: impl FnMut(&Pose, &[f32], Option<&[f32; 72]>, &f2m_runtime::link::Pose)) -> usize {
+fn run(model: &str, mut check: impl FnMut(&Pose, &[f32], Option<&[f32; 72]>, &f2m_runtime::link::LinkPose)) -> usize {
     let root = f2m_tests::workspace_root();
     let rec_path = root.join(RECORDING);
     let mut reader = Reader::open(&rec_path).unwrap();

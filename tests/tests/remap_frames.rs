@@ -7,7 +7,7 @@
 use f2m_runtime::frame::{to_rgb8, FrameLayout, PixelFormat};
 use f2m_runtime::lens::{Calibration, Equidistant, Lens, Mount};
 use f2m_runtime::remap::{
-    EquirectSpec, FrameError, RemapEntry, RemapTable, Remapper, IMAGENET_MEAN, IMAGENET_STD,
+    EquirectSpec, RemapFrameError, RemapEntry, RemapTable, Remapper, IMAGENET_MEAN, IMAGENET_STD,
 };
 
 #[global_allocator]
@@ -184,7 +184,7 @@ fn disagreeing_frames_are_errors_naming_expected_and_found() {
     let mut r = Remapper::new(t, layout(PixelFormat::Yuyv, 64, 48, 128)).unwrap();
     let mut out = vec![0f32; r.tensor_len()];
     let e = r.remap_tensor(&vec![0u8; 128 * 47], &mut out).unwrap_err();
-    assert!(matches!(e, FrameError::Layout(_)), "{e}");
+    assert!(matches!(e, RemapFrameError::Layout(_)), "{e}");
     let s = e.to_string();
     assert!(
         s.contains(&(128 * 48).to_string()) && s.contains(&(128 * 47).to_string()),

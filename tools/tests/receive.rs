@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::fault::TrickleSink;
 use f2m_runtime::link::{
-    FramedWriter, Heartbeat, Message, Pose, Repr, Status, TrackingState, UdpLink, MAX_PACKET_LEN,
+    FramedWriter, Heartbeat, Message, LinkPose, Repr, Status, TrackingState, UdpLink, MAX_PACKET_LEN,
 };
 use serde_json::Value;
 
@@ -34,7 +34,7 @@ fn pose(i: u32, ts_capture_ns: u64) -> Message {
             0.125 + j as f32 / 1024.0,
         ];
     }
-    Message::Pose(Pose {
+    Message::Pose(LinkPose {
         ts_capture_ns,
         confidence: (i % 5) as f32 / 4.0 * 0.5,
         joints_in_head_m,

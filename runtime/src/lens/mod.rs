@@ -18,12 +18,14 @@
 //! - All maths is f64 with `libm`, so results are the same on every target; the f32 glam
 //!   entry points round only at the boundary.
 //!
-//! This module is `no_std`; reading calibration files is in [`file`] (`std`).
+//! This module is `no_std`; reading calibration files is in [`file`] (`std`); [`fast`] is
+//! the f32 projection for callers that project every vertex of a frame.
 
 use glam::{DMat3, DQuat, DVec2, DVec3, Vec2, Vec3};
 
 use crate::hash::Fnv1a64;
 
+pub mod fast;
 #[cfg(feature = "std")]
 pub mod file;
 #[cfg(feature = "std")]
@@ -31,6 +33,7 @@ mod yaml;
 
 #[cfg(feature = "std")]
 pub use file::CalibError;
+pub use fast::FastLens;
 
 /// Most polynomial coefficients an OCamCalib lens may have (`ss` and `invpol` each).
 pub const MAX_POLY_COEFFS: usize = 32;
@@ -189,6 +192,19 @@ impl Equidistant {
 // ----------------------------------------------------------------------------------------
 // Kannala-Brandt (OpenCV fisheye)
 
+/// The Kannala-Brandt polynomial `theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 +
+/// k4 theta^8)` in Horner form, for f64 ([`KannalaBrandt`]) and f32 ([`FastLens`]) alike
+/// (`one` is that type's 1).
+#[inline]
+pub(crate) fn kb_theta_d<T>(theta: T, k: [T; 4], one: T) -> T
+where
+    T: Copy + core::ops::Add<Output = T> + core::ops::Mul<Output = T>,
+{
+    let t2 = theta * theta;
+    let [k1, k2, k3, k4] = k;
+    theta * (one + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+}
+
 /// The Kannala-Brandt model exactly as OpenCV's `cv::fisheye` (skew `alpha = 0`):
 /// `theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)`,
 /// `u = fx theta_d cos(azimuth) + cx`, `v = fy theta_d sin(azimuth) + cy`.
@@ -306,9 +322,7 @@ impl KannalaBrandt {
 
     /// `theta_d(theta)`, OpenCV's distorted angle.
     pub fn theta_d(&self, theta: f64) -> f64 {
-        let t2 = theta * theta;
-        let [k1, k2, k3, k4] = self.k;
-        theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+        kb_theta_d(theta, self.k, 1.0)
     }
 
     fn dtheta_d(&self, theta: f64) -> f64 {

@@ -2,7 +2,7 @@
 //! rotations and offsets (VMC), and world-space trackers (VRChat). `no_std`, no allocation.
 //!
 //! Contract (`docs/interop.md` has the why and the pictures in words):
-//! - Input: a [`crate::link::Pose`] with rotations: joints in the head frame (the mount's
+//! - Input: a [`crate::link::LinkPose`] with rotations: joints in the head frame (the mount's
 //!   fixed frame: x to the wearer's left, y up, z forward, right-handed, metres),
 //!   rotation 0 the body's orientation in the head frame, rotations 1..23 relative to the
 //!   SMPL parent.
@@ -18,14 +18,14 @@
 
 use glam::{EulerRot, Quat, Vec3};
 
-use super::wire::{Pose, JOINT_COUNT};
+use super::wire::{LinkPose, NUM_JOINTS};
 
 /// SMPL's kinematic tree: parent of each joint (`u8::MAX` for the pelvis).
-pub const SMPL_PARENTS: [u8; JOINT_COUNT] =
+pub const SMPL_PARENTS: [u8; NUM_JOINTS] =
     [255, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
 
 /// SMPL joint names, in order.
-pub const SMPL_JOINT_NAMES: [&str; JOINT_COUNT] = [
+pub const SMPL_JOINT_NAMES: [&str; NUM_JOINTS] = [
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
     "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
     "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
@@ -198,22 +198,22 @@ pub fn unity_euler_deg(q: Quat) -> [f32; 3] {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UnityPose {
     /// Joints, Unity frame (mirrored head frame), metres.
-    pub joints_m: [Vec3; JOINT_COUNT],
+    pub joints_m: [Vec3; NUM_JOINTS],
     /// Global rotation of each joint's frame, Unity frame.
-    pub global: [Quat; JOINT_COUNT],
+    pub global: [Quat; NUM_JOINTS],
     /// Rotation relative to the parent (joint 0: the global one), Unity frame.
-    pub local: [Quat; JOINT_COUNT],
+    pub local: [Quat; NUM_JOINTS],
     /// Offset from the parent in the parent's frame (joint 0: its position), metres.
-    pub offsets_m: [Vec3; JOINT_COUNT],
+    pub offsets_m: [Vec3; NUM_JOINTS],
 }
 
 impl Default for UnityPose {
     fn default() -> Self {
         UnityPose {
-            joints_m: [Vec3::ZERO; JOINT_COUNT],
-            global: [Quat::IDENTITY; JOINT_COUNT],
-            local: [Quat::IDENTITY; JOINT_COUNT],
-            offsets_m: [Vec3::ZERO; JOINT_COUNT],
+            joints_m: [Vec3::ZERO; NUM_JOINTS],
+            global: [Quat::IDENTITY; NUM_JOINTS],
+            local: [Quat::IDENTITY; NUM_JOINTS],
+            offsets_m: [Vec3::ZERO; NUM_JOINTS],
         }
     }
 }
@@ -227,10 +227,10 @@ pub enum AvatarError {
 
 impl UnityPose {
     /// Fills `self` from `pose` (which must carry rotations).
-    pub fn set_from(&mut self, pose: &Pose) -> Result<(), AvatarError> {
+    pub fn set_from(&mut self, pose: &LinkPose) -> Result<(), AvatarError> {
         let rotations = pose.rotations.as_ref().ok_or(AvatarError::NoRotations)?;
-        let mut global_head = [Quat::IDENTITY; JOINT_COUNT];
-        for j in 0..JOINT_COUNT {
+        let mut global_head = [Quat::IDENTITY; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
             let local = Quat::from_array(rotations[j]).normalize();
             let parent = SMPL_PARENTS[j] as usize;
             let joint = Vec3::from_array(pose.joints_in_head_m[j]);
@@ -255,17 +255,17 @@ impl UnityPose {
 mod tests {
     use super::*;
 
-    fn test_pose() -> Pose {
+    fn test_pose() -> LinkPose {
         // Forward kinematics in the head frame from made-up offsets and rotations.
-        let mut rotations = [[0.0f32; 4]; JOINT_COUNT];
-        let mut joints = [[0.0f32; 3]; JOINT_COUNT];
-        let mut global = [Quat::IDENTITY; JOINT_COUNT];
-        for j in 0..JOINT_COUNT {
+        let mut rotations = [[0.0f32; 4]; NUM_JOINTS];
+        let mut joints = [[0.0f32; 3]; NUM_JOINTS];
+        let mut global = [Quat::IDENTITY; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
             let t = j as f32;
             let local = Quat::from_euler(EulerRot::XYZ, 0.1 * t.sin(), 0.3 * t.cos(), 0.05 * t);
             rotations[j] = local.to_array();
             let offset = Vec3::new(0.02 * t.cos(), -0.1, 0.01 * t);
-            match SMPL_PARENTS.get(j).map(|&p| p as usize).filter(|&p| p < JOINT_COUNT) {
+            match SMPL_PARENTS.get(j).map(|&p| p as usize).filter(|&p| p < NUM_JOINTS) {
                 Some(p) => {
                     global[j] = global[p] * local;
                     joints[j] = (Vec3::from_array(joints[p]) + global[p] * offset).to_array();
@@ -276,7 +276,7 @@ mod tests {
                 }
             }
         }
-        Pose {
+        LinkPose {
             ts_capture_ns: 0,
             confidence: 1.0,
             joints_in_head_m: joints,
@@ -292,10 +292,10 @@ mod tests {
         let pose = test_pose();
         let mut u = UnityPose::default();
         u.set_from(&pose).unwrap();
-        let mut g = [Quat::IDENTITY; JOINT_COUNT];
-        let mut p = [Vec3::ZERO; JOINT_COUNT];
-        for j in 0..JOINT_COUNT {
-            match SMPL_PARENTS.get(j).map(|&x| x as usize).filter(|&x| x < JOINT_COUNT) {
+        let mut g = [Quat::IDENTITY; NUM_JOINTS];
+        let mut p = [Vec3::ZERO; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            match SMPL_PARENTS.get(j).map(|&x| x as usize).filter(|&x| x < NUM_JOINTS) {
                 Some(par) => {
                     g[j] = g[par] * u.local[j];
                     p[j] = p[par] + g[par] * u.offsets_m[j];

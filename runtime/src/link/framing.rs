@@ -191,7 +191,7 @@ impl<W: embedded_io::Write> FramedWriter<W> {
 /// Why a frame was dropped by [`FrameDecoder`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
-pub enum FrameError {
+pub enum FramingError {
     /// More bytes before a delimiter than any encoded packet has.
     #[error("link frame: more than {capacity} bytes before the 0x00 delimiter, expected at most {capacity} (dropped up to the delimiter)")]
     Overflow { capacity: usize },
@@ -255,7 +255,7 @@ impl FrameDecoder {
     /// assert_eq!(decoder.next_frame(&mut input), Some(Ok(&[0x11, 0x22][..])));
     /// assert_eq!(decoder.next_frame(&mut input), None); // 0x02 0x33 waits for its 0x00
     /// ```
-    pub fn next_frame(&mut self, input: &mut &[u8]) -> Option<Result<&[u8], FrameError>> {
+    pub fn next_frame(&mut self, input: &mut &[u8]) -> Option<Result<&[u8], FramingError>> {
         while let Some((&byte, rest)) = input.split_first() {
             *input = rest;
             self.stats.bytes += 1;
@@ -275,7 +275,7 @@ impl FrameDecoder {
             let len = core::mem::take(&mut self.len);
             if core::mem::take(&mut self.discarding) {
                 self.stats.overflows += 1;
-                return Some(Err(FrameError::Overflow {
+                return Some(Err(FramingError::Overflow {
                     capacity: MAX_ENCODED_LEN,
                 }));
             }
@@ -290,7 +290,7 @@ impl FrameDecoder {
                 }
                 Err(_) => {
                     self.stats.malformed += 1;
-                    Err(FrameError::Malformed { len })
+                    Err(FramingError::Malformed { len })
                 }
             });
         }
@@ -474,7 +474,7 @@ mod tests {
         let mut input = &stream[..n];
         assert_eq!(
             decoder.next_frame(&mut input),
-            Some(Err(FrameError::Overflow {
+            Some(Err(FramingError::Overflow {
                 capacity: MAX_ENCODED_LEN
             }))
         );
@@ -483,7 +483,7 @@ mod tests {
         );
         assert_eq!(
             decoder.next_frame(&mut input),
-            Some(Err(FrameError::Malformed { len: 3 }))
+            Some(Err(FramingError::Malformed { len: 3 }))
         );
         assert!(
             matches!(decoder.next_frame(&mut input), Some(Ok(bytes)) if Repr::from_bytes(bytes).is_ok())

@@ -5,7 +5,7 @@
 //!
 //! - [`wire`]: the packet. A checked view [`Packet`] over caller-owned bytes and the parsed
 //!   value [`Repr`] (`parse` / `emit` / `buffer_len`). Little-endian, magic `"FM"`,
-//!   version [`VERSION`], CRC-32/ISO-HDLC last. Kinds: [`Pose`] (24 joints in the head
+//!   version [`VERSION`], CRC-32/ISO-HDLC last. Kinds: [`LinkPose`] (24 joints in the head
 //!   frame, optional rotations and betas), [`Heartbeat`], [`Status`]. `no_std`.
 //! - [`framing`]: COBS framing with a `0x00` delimiter for byte links (UART, a qemu
 //!   serial port): [`FramedWriter`] over any `embedded_io::Write` and the streaming
@@ -47,12 +47,12 @@ pub mod fault;
 #[cfg(feature = "std")]
 pub mod udp;
 
-pub use framing::{FrameDecoder, FrameError, FrameStats, FramedWriter, LinkError, MAX_FRAME_LEN};
+pub use framing::{FrameDecoder, FramingError, FrameStats, FramedWriter, LinkError, MAX_FRAME_LEN};
 pub use stats::{Accepted, Arrival, LatencyStats, LinkStats};
 pub use wire::{
-    DecodeError, Heartbeat, Kind, Message, Packet, Pose, Repr, SequenceCounter, Status,
+    DecodeError, Heartbeat, Kind, Message, Packet, LinkPose, Repr, SequenceCounter, Status,
     TrackingState, BETA_COUNT, CONFIDENCE_UNKNOWN, FLAG_BETAS, FLAG_IN_VIEW, FLAG_ROTATIONS,
-    JOINT_COUNT, MAGIC, MAX_PACKET_LEN, VERSION,
+    JOINT_COUNT, MAGIC, NUM_JOINTS, MAX_PACKET_LEN, VERSION,
 };
 
 #[cfg(feature = "std")]

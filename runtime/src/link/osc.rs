@@ -26,7 +26,7 @@ use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
 use super::avatar::{self, AvatarError, TrackerMap, UnityPose};
-use super::wire::Pose;
+use super::wire::LinkPose;
 
 /// Which avatar protocol a link speaks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -189,7 +189,7 @@ impl OscEncoder {
 
     /// Encodes one pose (`time_s`: the VMC `/VMC/Ext/T` value); the datagrams are then in
     /// [`OscEncoder::datagrams`].
-    pub fn encode_pose(&mut self, pose: &Pose, time_s: f32) -> Result<(), AvatarError> {
+    pub fn encode_pose(&mut self, pose: &LinkPose, time_s: f32) -> Result<(), AvatarError> {
         self.unity.set_from(pose)?;
         let u = &self.unity;
         match self.protocol {
@@ -345,7 +345,7 @@ impl OscLink {
 
     /// Sends one pose; returns the datagrams sent. The first failing datagram's error is
     /// returned after the others were tried.
-    pub fn send_pose(&mut self, pose: &Pose, time_s: f32) -> Result<usize, OscSendError> {
+    pub fn send_pose(&mut self, pose: &LinkPose, time_s: f32) -> Result<usize, OscSendError> {
         self.encoder.encode_pose(pose, time_s)?;
         self.flush_datagrams()
     }
@@ -427,7 +427,7 @@ mod tests {
     fn vrchat_sends_only_the_mapped_trackers() {
         let options = OscOptions { trackers: TrackerMap::parse("left_foot=4,hip=2").unwrap(), ..Default::default() };
         let mut enc = OscEncoder::new(OscProtocol::VrChat, options);
-        let pose = Pose {
+        let pose = LinkPose {
             ts_capture_ns: 0,
             confidence: 1.0,
             joints_in_head_m: core::array::from_fn(|j| [j as f32 * 0.01, -0.5, 0.2]),

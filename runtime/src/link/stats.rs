@@ -313,7 +313,7 @@ impl SeqWindow {
 
 #[cfg(test)]
 mod tests {
-    use super::super::wire::{Heartbeat, Message, Pose, Repr, JOINT_COUNT, MAX_PACKET_LEN};
+    use super::super::wire::{Heartbeat, Message, LinkPose, Repr, NUM_JOINTS, MAX_PACKET_LEN};
     use super::*;
 
     fn counts(stats: &LinkStats) -> [u64; 5] {
@@ -380,10 +380,10 @@ mod tests {
         let repr = Repr {
             sequence,
             ts_emit_ns: ts_capture_ns + 5,
-            message: Message::Pose(Pose {
+            message: Message::Pose(LinkPose {
                 ts_capture_ns,
                 confidence: 1.0,
-                joints_in_head_m: [[0.25; 3]; JOINT_COUNT],
+                joints_in_head_m: [[0.25; 3]; NUM_JOINTS],
                 rotations: None,
                 betas: None,
                 root_relative: false,

@@ -24,10 +24,12 @@ use core::fmt;
 pub const MAGIC: [u8; 2] = *b"FM";
 /// The protocol version this code reads and writes (`PROTOCOL.md`, "Versioning").
 pub const VERSION: u8 = 2;
-/// Joints per pose: the 24 SMPL joints.
-pub const JOINT_COUNT: usize = 24;
-/// Shape coefficients per pose when [`FLAG_BETAS`] is set.
-pub const BETA_COUNT: usize = 10;
+/// Joints per pose: the 24 SMPL joints ([`crate::smpl::NUM_JOINTS`], the one constant).
+pub use crate::smpl::NUM_JOINTS;
+/// [`NUM_JOINTS`] under the link's older name (the fuzz targets use it).
+pub use crate::smpl::NUM_JOINTS as JOINT_COUNT;
+/// Shape coefficients per pose when [`FLAG_BETAS`] is set ([`crate::smpl::NUM_BETAS`]).
+pub use crate::smpl::NUM_BETAS as BETA_COUNT;
 /// Pose flag: 24 rotations (unit quaternions `x, y, z, w`) follow the joints.
 pub const FLAG_ROTATIONS: u16 = 1 << 0;
 /// Pose flag: 10 betas follow the joints (and the rotations, when present).
@@ -44,7 +46,7 @@ pub const FLAG_IN_VIEW: u16 = 1 << 3;
 /// `joints_aux` output): not a probability, and the only value outside `0..=1` allowed.
 pub const CONFIDENCE_UNKNOWN: f32 = -1.0;
 /// The bits of the in-view mask that may be set: one per joint.
-pub const IN_VIEW_MASK_BITS: u32 = (1 << JOINT_COUNT) - 1;
+pub const IN_VIEW_MASK_BITS: u32 = (1 << NUM_JOINTS) - 1;
 
 /// Byte offsets. Ranges are `start..end`; single bytes are `usize`.
 mod field {
@@ -67,9 +69,9 @@ mod field {
     pub const JOINTS: usize = 32;
     pub const JOINT_LEN: usize = 12;
     /// End of the joints; rotations (if flagged) start here, then betas (if flagged).
-    pub const POSE_FIXED_END: usize = JOINTS + super::JOINT_COUNT * JOINT_LEN;
+    pub const POSE_FIXED_END: usize = JOINTS + super::NUM_JOINTS * JOINT_LEN;
     pub const ROTATION_LEN: usize = 16;
-    pub const ROTATIONS_LEN: usize = super::JOINT_COUNT * ROTATION_LEN;
+    pub const ROTATIONS_LEN: usize = super::NUM_JOINTS * ROTATION_LEN;
     pub const BETAS_LEN: usize = super::BETA_COUNT * 4;
     pub const IN_VIEW_LEN: usize = 4;
 
@@ -399,7 +401,7 @@ impl<T: AsRef<[u8]>> Packet<T> {
     }
     /// Pose: joint `index` (`0..24`, SMPL order) in the head frame, metres.
     pub fn joint_in_head_m(&self, index: usize) -> Option<[f32; 3]> {
-        if index >= JOINT_COUNT {
+        if index >= NUM_JOINTS {
             return None;
         }
         let at = field::JOINTS + index * field::JOINT_LEN;
@@ -412,7 +414,7 @@ impl<T: AsRef<[u8]>> Packet<T> {
     }
     /// Pose: rotation `index` as a quaternion `[x, y, z, w]`, when [`FLAG_ROTATIONS`] is set.
     pub fn rotation(&self, index: usize) -> Option<[f32; 4]> {
-        if self.flags() & FLAG_ROTATIONS == 0 || index >= JOINT_COUNT {
+        if self.flags() & FLAG_ROTATIONS == 0 || index >= NUM_JOINTS {
             return None;
         }
         let at = field::POSE_FIXED_END + index * field::ROTATION_LEN;
@@ -561,7 +563,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
     }
     /// Does nothing for `index >= 24`.
     pub fn set_joint_in_head_m(&mut self, index: usize, xyz_m: [f32; 3]) {
-        if index < JOINT_COUNT {
+        if index < NUM_JOINTS {
             let at = field::JOINTS + index * field::JOINT_LEN;
             for (k, c) in xyz_m.iter().enumerate() {
                 write_bytes(self.buf_mut(), at + 4 * k, &c.to_le_bytes());
@@ -571,7 +573,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
     /// Writes where rotation `index` lives; set [`FLAG_ROTATIONS`] first. Does nothing
     /// for `index >= 24`.
     pub fn set_rotation(&mut self, index: usize, xyzw: [f32; 4]) {
-        if index < JOINT_COUNT {
+        if index < NUM_JOINTS {
             let at = field::POSE_FIXED_END + index * field::ROTATION_LEN;
             for (k, c) in xyzw.iter().enumerate() {
                 write_bytes(self.buf_mut(), at + 4 * k, &c.to_le_bytes());
@@ -671,17 +673,17 @@ impl TrackingState {
 
 /// A pose of one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
+pub struct LinkPose {
     /// The frame's capture time: the V4L2 buffer timestamp, sender's `CLOCK_MONOTONIC`.
     pub ts_capture_ns: u64,
     /// An estimate in `0..=1` that falls as the pose's error grows (`PROTOCOL.md`,
     /// "Confidence"), or [`CONFIDENCE_UNKNOWN`] when the sender has none.
     pub confidence: f32,
     /// The 24 SMPL joints (SMPL order) in the head frame, metres.
-    pub joints_in_head_m: [[f32; 3]; JOINT_COUNT],
+    pub joints_in_head_m: [[f32; 3]; NUM_JOINTS],
     /// SMPL rotations as unit quaternions `[x, y, z, w]`: joint 0 the body's global
     /// orientation in the head frame, joints 1..24 relative to their SMPL parent.
-    pub rotations: Option<[[f32; 4]; JOINT_COUNT]>,
+    pub rotations: Option<[[f32; 4]; NUM_JOINTS]>,
     /// SMPL shape coefficients.
     pub betas: Option<[f32; BETA_COUNT]>,
     /// [`FLAG_ROOT_RELATIVE`]: the joints are relative to the pelvis, not positioned.
@@ -716,7 +718,7 @@ pub struct Status {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Message {
-    Pose(Pose),
+    Pose(LinkPose),
     Heartbeat(Heartbeat),
     Status(Status),
 }
@@ -765,12 +767,12 @@ impl Repr {
         })?;
         let message = match kind {
             Kind::Pose => {
-                let mut joints_in_head_m = [[0.0; 3]; JOINT_COUNT];
+                let mut joints_in_head_m = [[0.0; 3]; NUM_JOINTS];
                 for (i, joint) in joints_in_head_m.iter_mut().enumerate() {
                     *joint = packet.joint_in_head_m(i).unwrap_or_default();
                 }
                 let rotations = (packet.flags() & FLAG_ROTATIONS != 0).then(|| {
-                    let mut rotations = [[0.0; 4]; JOINT_COUNT];
+                    let mut rotations = [[0.0; 4]; NUM_JOINTS];
                     for (i, q) in rotations.iter_mut().enumerate() {
                         *q = packet.rotation(i).unwrap_or_default();
                     }
@@ -783,7 +785,7 @@ impl Repr {
                     }
                     betas
                 });
-                Message::Pose(Pose {
+                Message::Pose(LinkPose {
                     ts_capture_ns: packet.ts_capture_ns(),
                     confidence: packet.confidence(),
                     joints_in_head_m,
@@ -980,8 +982,8 @@ fn check_finite<'a>(
 mod tests {
     use super::*;
 
-    fn golden_joints() -> [[f32; 3]; JOINT_COUNT] {
-        let mut joints = [[0.0; 3]; JOINT_COUNT];
+    fn golden_joints() -> [[f32; 3]; NUM_JOINTS] {
+        let mut joints = [[0.0; 3]; NUM_JOINTS];
         for (j, joint) in joints.iter_mut().enumerate() {
             let j = j as f32;
             *joint = [j / 16.0, -(j / 8.0) - 0.25, 0.5 + j / 32.0];
@@ -989,8 +991,8 @@ mod tests {
         joints
     }
 
-    fn golden_rotations() -> [[f32; 4]; JOINT_COUNT] {
-        let mut rotations = [[0.0, 0.0, 0.0, 1.0]; JOINT_COUNT];
+    fn golden_rotations() -> [[f32; 4]; NUM_JOINTS] {
+        let mut rotations = [[0.0, 0.0, 0.0, 1.0]; NUM_JOINTS];
         for q in rotations.iter_mut().skip(1).step_by(2) {
             *q = [0.5; 4];
         }
@@ -1005,7 +1007,7 @@ mod tests {
         Repr {
             sequence,
             ts_emit_ns: 1_012_500_000,
-            message: Message::Pose(Pose {
+            message: Message::Pose(LinkPose {
                 ts_capture_ns: 1_000_000_000,
                 confidence: 0.75,
                 joints_in_head_m: golden_joints(),
@@ -1284,7 +1286,7 @@ mod tests {
         // -1 is the one value outside 0..=1 that is allowed: "unknown".
         let mut bytes = POSE_BYTES;
         bytes[28..32].copy_from_slice(&CONFIDENCE_UNKNOWN.to_le_bytes());
-        assert!(matches!(reseal(&mut bytes), Ok(Repr { message: Message::Pose(Pose { confidence, .. }), .. }) if confidence == -1.0));
+        assert!(matches!(reseal(&mut bytes), Ok(Repr { message: Message::Pose(LinkPose { confidence, .. }), .. }) if confidence == -1.0));
         let mut bytes = POSE_BYTES;
         bytes[28..32].copy_from_slice(&f32::INFINITY.to_le_bytes());
         assert_eq!(

@@ -41,8 +41,6 @@ pub use crate::frame::{to_rgb8, FrameLayout, PixelFormat};
 
 use wire::{header, FILE_MAGIC, MAX_HEADER_TEXT_LEN};
 
-/// Number of SMPL joints in the ground truth.
-pub const JOINTS: usize = 24;
 
 /// The file header: calibration text and metadata.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -4,7 +4,7 @@
 //! Contract:
 //! - [`Remapper::new`] binds a table to one frame layout ([`FrameLayout`]: format, size,
 //!   stride) and checks once that they agree; per frame only the payload length (and for
-//!   MJPEG the decoded size) is checked. Disagreements are [`FrameError`]s naming the
+//!   MJPEG the decoded size) is checked. Disagreements are [`RemapFrameError`]s naming the
 //!   expected and found values.
 //! - [`Remapper::remap_tensor`] writes f32 `[3, H, W]` (planes R, G, B, row-major), each
 //!   value `(x / 255 - mean) / std` with ImageNet's mean and std (`ARCHITECTURE.md`,
@@ -29,7 +29,7 @@ pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// Why a frame could not be remapped.
 #[derive(Debug, thiserror::Error)]
-pub enum FrameError {
+pub enum RemapFrameError {
     #[error("frame size: the remap table (calibration) expects {expected_w} x {expected_h}, found {found_w} x {found_h}")]
     Size {
         expected_w: u32,
@@ -69,10 +69,10 @@ pub struct Remapper<E> {
 
 impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     /// Bind `table` to frames of `layout`.
-    pub fn new(table: RemapTable<E>, layout: FrameLayout) -> Result<Self, FrameError> {
+    pub fn new(table: RemapTable<E>, layout: FrameLayout) -> Result<Self, RemapFrameError> {
         let (sw, sh) = table.src_size();
         if (layout.width_px, layout.height_px) != (sw, sh) {
-            return Err(FrameError::Size {
+            return Err(RemapFrameError::Size {
                 expected_w: sw,
                 expected_h: sh,
                 found_w: layout.width_px,
@@ -121,16 +121,16 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     }
 
     /// Check a frame's layout against the bound one (format, size, stride).
-    pub fn check_layout(&self, layout: &FrameLayout) -> Result<(), FrameError> {
+    pub fn check_layout(&self, layout: &FrameLayout) -> Result<(), RemapFrameError> {
         let b = &self.layout;
         if layout.pixel_format != b.pixel_format {
-            return Err(FrameError::Format {
+            return Err(RemapFrameError::Format {
                 expected: b.pixel_format,
                 found: layout.pixel_format,
             });
         }
         if (layout.width_px, layout.height_px) != (b.width_px, b.height_px) {
-            return Err(FrameError::Size {
+            return Err(RemapFrameError::Size {
                 expected_w: b.width_px,
                 expected_h: b.height_px,
                 found_w: layout.width_px,
@@ -138,7 +138,7 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
             });
         }
         if layout.stride_bytes != b.stride_bytes {
-            return Err(FrameError::Stride {
+            return Err(RemapFrameError::Stride {
                 expected: b.stride_bytes,
                 found: layout.stride_bytes,
             });
@@ -147,10 +147,10 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     }
 
     /// Remap + normalise one frame of the bound layout into `out` (`[3, H, W]` f32).
-    pub fn remap_tensor(&mut self, payload: &[u8], out: &mut [f32]) -> Result<(), FrameError> {
+    pub fn remap_tensor(&mut self, payload: &[u8], out: &mut [f32]) -> Result<(), RemapFrameError> {
         let expected = self.tensor_len();
         if out.len() != expected {
-            return Err(FrameError::OutputLen {
+            return Err(RemapFrameError::OutputLen {
                 what: "tensor",
                 expected,
                 found: out.len(),
@@ -162,10 +162,10 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
     }
 
     /// Remap one frame of the bound layout into `out` (packed RGB8 `[H, W, 3]`).
-    pub fn remap_rgb8(&mut self, payload: &[u8], out: &mut [u8]) -> Result<(), FrameError> {
+    pub fn remap_rgb8(&mut self, payload: &[u8], out: &mut [u8]) -> Result<(), RemapFrameError> {
         let expected = self.rgb8_len();
         if out.len() != expected {
-            return Err(FrameError::OutputLen {
+            return Err(RemapFrameError::OutputLen {
                 what: "rgb8",
                 expected,
                 found: out.len(),
@@ -181,7 +181,7 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
         payload: &[u8],
         fill: [f32; 3],
         sink: &mut S,
-    ) -> Result<(), FrameError> {
+    ) -> Result<(), RemapFrameError> {
         self.layout.check(payload.len())?;
         let stride = self.layout.stride_bytes as usize;
         let entries = self.table.entries.as_ref();
@@ -225,7 +225,7 @@ impl<E: AsRef<[RemapEntry]>> Remapper<E> {
                     );
                 }
                 #[cfg(not(feature = "std"))]
-                return Err(FrameError::Convert(ConvertError::NoJpegDecoder));
+                return Err(RemapFrameError::Convert(ConvertError::NoJpegDecoder));
             }
         }
         Ok(())
@@ -453,11 +453,11 @@ mod tests {
         // Short payload and wrong output size are errors.
         assert!(matches!(
             r.remap_rgb8(&[0; 5], &mut out),
-            Err(FrameError::Layout(_))
+            Err(RemapFrameError::Layout(_))
         ));
         assert!(matches!(
             r.remap_rgb8(&[0; 6], &mut out[..8]),
-            Err(FrameError::OutputLen { .. })
+            Err(RemapFrameError::OutputLen { .. })
         ));
 
         let t = table(vec![half(0, 0)], 2, 2);
@@ -524,7 +524,7 @@ mod tests {
         };
         assert!(matches!(
             Remapper::new(t.clone(), layout),
-            Err(FrameError::Size {
+            Err(RemapFrameError::Size {
                 expected_w: 4,
                 found_w: 5,
                 ..
@@ -538,7 +538,7 @@ mod tests {
         };
         assert!(matches!(
             Remapper::new(t.clone(), layout),
-            Err(FrameError::Layout(_))
+            Err(RemapFrameError::Layout(_))
         ));
         let layout = FrameLayout {
             pixel_format: PixelFormat::Grey,
@@ -553,7 +553,7 @@ mod tests {
         };
         assert!(matches!(
             r.check_layout(&other),
-            Err(FrameError::Format { .. })
+            Err(RemapFrameError::Format { .. })
         ));
     }
 }

@@ -43,7 +43,7 @@ use crate::table::{DType, Element, Table, TableError, TableKind};
 
 pub mod apply;
 
-pub use apply::{FrameError, Remapper, IMAGENET_MEAN, IMAGENET_STD};
+pub use apply::{RemapFrameError, Remapper, IMAGENET_MEAN, IMAGENET_STD};
 
 /// Fixed-point weight of one whole sample.
 pub const WEIGHT_ONE: u32 = 1 << WEIGHT_SHIFT;

@@ -3,7 +3,7 @@
 
 use f2m_runtime::link::fault::XorShift64;
 use f2m_runtime::link::{
-    Heartbeat, Message, Pose, Repr, Status, TrackingState, BETA_COUNT, JOINT_COUNT, MAX_PACKET_LEN,
+    Heartbeat, Message, LinkPose, Repr, Status, TrackingState, BETA_COUNT, NUM_JOINTS, MAX_PACKET_LEN,
 };
 
 fn uniform(rng: &mut XorShift64, lo: f32, hi: f32) -> f32 {
@@ -40,12 +40,12 @@ pub fn packets(seed: u64, first_sequence: u32, n: usize, t0_ns: u64) -> Vec<Repr
                     uptime_ns: ts_emit_ns,
                 })
             } else {
-                let mut joints_in_head_m = [[0.0; 3]; JOINT_COUNT];
+                let mut joints_in_head_m = [[0.0; 3]; NUM_JOINTS];
                 for c in joints_in_head_m.iter_mut().flatten() {
                     *c = uniform(&mut rng, -1.0, 1.5);
                 }
                 let rotations = (rng.below(2) == 1).then(|| {
-                    let mut rotations = [[0.0; 4]; JOINT_COUNT];
+                    let mut rotations = [[0.0; 4]; NUM_JOINTS];
                     for q in rotations.iter_mut() {
                         let v = [0; 4].map(|_| uniform(&mut rng, -1.0, 1.0));
                         let norm = v.iter().map(|c| c * c).sum::<f32>().sqrt().max(1e-3);
@@ -55,7 +55,7 @@ pub fn packets(seed: u64, first_sequence: u32, n: usize, t0_ns: u64) -> Vec<Repr
                 });
                 let betas = (rng.below(3) == 0)
                     .then(|| [0; BETA_COUNT].map(|_| uniform(&mut rng, -3.0, 3.0)));
-                Message::Pose(Pose {
+                Message::Pose(LinkPose {
                     ts_capture_ns,
                     confidence: uniform(&mut rng, 0.0, 1.0),
                     joints_in_head_m,

@@ -20,7 +20,7 @@ use clap::ArgGroup;
 use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::secure::keyfile;
 use f2m_runtime::link::{
-    Accepted, Arrival, DropCounts, FrameDecoder, LinkStats, Message, Opener, Pose, TrackingState,
+    Accepted, Arrival, DropCounts, FrameDecoder, LinkStats, Message, Opener, LinkPose, TrackingState,
     UdpReceiver, UdpRecvError,
 };
 use hdrhistogram::Histogram;
@@ -186,7 +186,7 @@ impl Report {
         Ok(())
     }
 
-    fn write_pose(&mut self, seq: u32, ts_emit_ns: u64, pose: &Pose) -> Result<()> {
+    fn write_pose(&mut self, seq: u32, ts_emit_ns: u64, pose: &LinkPose) -> Result<()> {
         let Some((path, out)) = &mut self.out else {
             return Ok(());
         };

@@ -9,9 +9,10 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use f2m_runtime::frame::jpeg_size;
+use f2m_runtime::smpl::NUM_JOINTS;
 use f2m_runtime::recording::{
     gt_flags, to_rgb8, FrameLayout, GroundTruth, Header, NewFrame, PixelFormat, Reader, SyncPolicy,
-    Writer, WriterOptions, JOINTS,
+    Writer, WriterOptions,
 };
 use serde_json::{json, Map, Value};
 
@@ -386,18 +387,18 @@ fn parse_gt_line(text: &str, at: &str, width_px: u32, height_px: u32) -> anyhow:
     let mut g = GroundTruth {
         subject_id: u32_of(line, "subject_id", at)?.unwrap_or(0) as u32,
         betas: vec_of::<10>(field(line, "betas", at)?, at, "betas")?,
-        pose_axis_angle: mat_of::<JOINTS, 3>(
+        pose_axis_angle: mat_of::<NUM_JOINTS, 3>(
             field(line, "pose_axis_angle", at)?,
             at,
             "pose_axis_angle",
         )?,
         transl_m: vec_of::<3>(field(line, "transl_m", at)?, at, "transl_m")?,
-        joints_in_cam_m: mat_of::<JOINTS, 3>(
+        joints_in_cam_m: mat_of::<NUM_JOINTS, 3>(
             field(line, "joints_in_cam_m", at)?,
             at,
             "joints_in_cam_m",
         )?,
-        joints_2d_px: mat_of::<JOINTS, 2>(field(line, "joints_2d_px", at)?, at, "joints_2d_px")?,
+        joints_2d_px: mat_of::<NUM_JOINTS, 2>(field(line, "joints_2d_px", at)?, at, "joints_2d_px")?,
         ..GroundTruth::default()
     };
     if let Some(m) = line.get("cam_from_head").filter(|m| !m.is_null()) {

@@ -13,7 +13,7 @@
 
 use glam::Vec3;
 
-use super::mount::{Mount, MOUNT_RANGES};
+use super::mount::{MountParams, MOUNT_RANGES};
 use super::pose::j;
 use super::rng::{derive, mix64, Pcg32};
 use super::style::Style;
@@ -134,7 +134,7 @@ pub struct Subject {
     pub id: u32,
     pub identity_seed: u64,
     pub betas: [f32; NUM_BETAS],
-    pub mount: Mount,
+    pub mount: MountParams,
     pub skin: Material,
     pub hair: Material,
     pub shirt: Material,
@@ -305,7 +305,7 @@ impl Subject {
             *b = rng.normal_clipped(BETA_CLIP);
         }
         let mut mrng = Pcg32::new(derive(identity_seed, 2, 0));
-        let mount = Mount::draw(&mut mrng, &MOUNT_RANGES);
+        let mount = MountParams::draw(&mut mrng, &MOUNT_RANGES);
         let mut arng = Pcg32::new(derive(identity_seed, 3, 0));
         let tone = SKIN_TONES[arng.below(SKIN_TONES.len() as u32) as usize];
         let skin_c = jitter(&mut arng, tone, 0.08);

@@ -1,10 +1,8 @@
 //! The synthetic camera: the lens as the renderer uses it, and the sensor.
 //!
-//! - [`FastLens`] projects in f32 with the closed forms of the equidistant and
-//!   Kannala-Brandt models (the renderer projects every vertex of every frame) and falls
-//!   back to the lens module's f64 path for other models. It agrees with
-//!   [`f2m_runtime::lens::Lens::project`] to well under a pixel (tested); ground truth is
-//!   always projected with the lens module itself.
+//! - [`FastLens`] (the runtime's `lens::fast`) projects in f32 (the renderer projects
+//!   every vertex of every frame); ground truth is always projected with the lens module's
+//!   f64 path.
 //! - [`Sensor`]: blur (Gaussian, box or motion), exposure, white balance, vignetting
 //!   (falling with the square of the angle from the axis), a gamma tone curve, Gaussian
 //!   read noise plus shot noise, the black outside the lens's image circle, JPEG
@@ -19,93 +17,13 @@ use super::raster::Projector;
 use super::rng::Pcg32;
 use super::scene::{Rays, Unprojector};
 
-/// The lens, as used per vertex and per pixel by the renderer.
-#[derive(Clone, Debug)]
-pub enum FastLens {
-    Equidistant {
-        f_px: f32,
-        cx_px: f32,
-        cy_px: f32,
-        max_theta_rad: f32,
-    },
-    KannalaBrandt {
-        fx_px: f32,
-        fy_px: f32,
-        cx_px: f32,
-        cy_px: f32,
-        k: [f32; 4],
-        max_theta_rad: f32,
-    },
-    Generic(Lens),
-}
-
-impl FastLens {
-    pub fn new(lens: &Lens) -> Self {
-        let max_theta_rad = lens.max_theta_rad() as f32;
-        match lens {
-            Lens::Equidistant(l) => FastLens::Equidistant {
-                f_px: l.f_px as f32,
-                cx_px: l.cx_px as f32,
-                cy_px: l.cy_px as f32,
-                max_theta_rad,
-            },
-            Lens::KannalaBrandt(l) => FastLens::KannalaBrandt {
-                fx_px: l.fx_px as f32,
-                fy_px: l.fy_px as f32,
-                cx_px: l.cx_px as f32,
-                cy_px: l.cy_px as f32,
-                k: [l.k[0] as f32, l.k[1] as f32, l.k[2] as f32, l.k[3] as f32],
-                max_theta_rad,
-            },
-            other => FastLens::Generic(other.clone()),
-        }
-    }
-}
+/// The lens, as used per vertex and per pixel by the renderer: the runtime's f32 path.
+pub use f2m_runtime::lens::FastLens;
 
 impl Projector for FastLens {
     #[inline]
     fn project(&self, p: Vec3) -> Option<Vec2> {
-        match self {
-            FastLens::Equidistant {
-                f_px,
-                cx_px,
-                cy_px,
-                max_theta_rad,
-            } => {
-                let r = (p.x * p.x + p.y * p.y).sqrt();
-                if r == 0.0 {
-                    return (p.z > 0.0).then_some(Vec2::new(*cx_px, *cy_px));
-                }
-                let theta = r.atan2(p.z);
-                if !(theta <= *max_theta_rad) {
-                    return None;
-                }
-                let k = f_px * theta / r;
-                Some(Vec2::new(cx_px + k * p.x, cy_px + k * p.y))
-            }
-            FastLens::KannalaBrandt {
-                fx_px,
-                fy_px,
-                cx_px,
-                cy_px,
-                k,
-                max_theta_rad,
-            } => {
-                let r = (p.x * p.x + p.y * p.y).sqrt();
-                if r == 0.0 {
-                    return (p.z > 0.0).then_some(Vec2::new(*cx_px, *cy_px));
-                }
-                let theta = r.atan2(p.z);
-                if !(theta <= *max_theta_rad) {
-                    return None;
-                }
-                let t2 = theta * theta;
-                let td = theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))));
-                let s = td / r;
-                Some(Vec2::new(cx_px + fx_px * s * p.x, cy_px + fy_px * s * p.y))
-            }
-            FastLens::Generic(l) => l.project(p),
-        }
+        FastLens::project(self, p)
     }
 }
 
@@ -132,6 +50,15 @@ impl OutFormat {
             OutFormat::Rgb24 => 3,
             OutFormat::Yuyv => 2,
             OutFormat::Grey => 1,
+        }
+    }
+    /// The runtime's pixel format of this output format.
+    pub fn pixel_format(self) -> f2m_runtime::frame::PixelFormat {
+        use f2m_runtime::frame::PixelFormat;
+        match self {
+            OutFormat::Rgb24 => PixelFormat::Rgb24,
+            OutFormat::Yuyv => PixelFormat::Yuyv,
+            OutFormat::Grey => PixelFormat::Grey,
         }
     }
     pub fn name(self) -> &'static str {
@@ -621,42 +548,16 @@ fn blocks(plane: &mut [f32], w: usize, h: usize, cos: &[[f32; 8]; 8], q: &[f32; 
 }
 
 /// Convert packed RGB8 to `format` in `out` (`width * height * bytes_per_pixel`; YUYV
-/// needs an even width).
+/// needs an even width): the runtime's encoder, [`f2m_runtime::frame::from_rgb8`].
 pub fn convert(rgb: &[u8], width: usize, format: OutFormat, out: &mut [u8]) {
-    match format {
-        OutFormat::Rgb24 => {
-            let n = out.len().min(rgb.len());
-            out[..n].copy_from_slice(&rgb[..n]);
-        }
-        OutFormat::Grey => {
-            for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
-                let y = 0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]);
-                *o = (y + 0.5).clamp(0.0, 255.0) as u8;
-            }
-        }
-        OutFormat::Yuyv => {
-            let _ = width;
-            for (o, p) in out.chunks_exact_mut(4).zip(rgb.chunks_exact(6)) {
-                let (r0, g0, b0) = (f32::from(p[0]), f32::from(p[1]), f32::from(p[2]));
-                let (r1, g1, b1) = (f32::from(p[3]), f32::from(p[4]), f32::from(p[5]));
-                let y =
-                    |r: f32, g: f32, b: f32| 16.0 + (65.481 * r + 128.553 * g + 24.966 * b) / 255.0;
-                let (r, g, b) = ((r0 + r1) * 0.5, (g0 + g1) * 0.5, (b0 + b1) * 0.5);
-                let u = 128.0 + (-37.797 * r - 74.203 * g + 112.0 * b) / 255.0;
-                let v = 128.0 + (112.0 * r - 93.786 * g - 18.214 * b) / 255.0;
-                let q = |x: f32| (x + 0.5).clamp(0.0, 255.0) as u8;
-                o[0] = q(y(r0, g0, b0));
-                o[1] = q(u);
-                o[2] = q(y(r1, g1, b1));
-                o[3] = q(v);
-            }
-        }
-    }
+    let _ = width;
+    // Every `OutFormat` is a raw format, which the encoder always writes.
+    let _ = f2m_runtime::frame::from_rgb8(rgb, format.pixel_format(), out);
 }
 
 /// The mean of the documented mount ranges, as the header calibration's nominal mount.
 fn nominal_mount_toml() -> String {
-    let m = super::mount::Mount {
+    let m = super::mount::MountParams {
         forward_m: 0.5 * (MOUNT_RANGES.forward_m.0 + MOUNT_RANGES.forward_m.1),
         up_m: 0.5 * (MOUNT_RANGES.up_m.0 + MOUNT_RANGES.up_m.1),
         lateral_m: 0.0,
@@ -698,49 +599,7 @@ pub fn default_calibration_toml(w: u32, h: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use f2m_runtime::lens::{Equidistant, KannalaBrandt};
     use f2m_runtime::recording::{to_rgb8, FrameLayout, PixelFormat};
-
-    #[test]
-    fn fast_lens_agrees_with_the_lens_module() {
-        let lenses = [
-            Lens::Equidistant(Equidistant::new(76.0, 128.0, 128.0, 190.0).unwrap()),
-            Lens::KannalaBrandt(
-                KannalaBrandt::new(
-                    300.0,
-                    302.0,
-                    640.2,
-                    512.7,
-                    [0.02, -0.01, 0.003, -0.0004],
-                    190.0,
-                )
-                .unwrap(),
-            ),
-        ];
-        for lens in &lenses {
-            let fast = FastLens::new(lens);
-            for i in 0..200 {
-                let a = i as f32 * 0.37;
-                let p = Vec3::new(
-                    a.cos() * (i as f32 * 0.01),
-                    a.sin() * 0.8,
-                    (i as f32 * 0.13).cos(),
-                );
-                match (lens.project(p), fast.project(p)) {
-                    (Some(e), Some(f)) => assert!((e - f).length() < 5e-3, "{p:?}: {e:?} vs {f:?}"),
-                    (None, None) => {}
-                    (e, f) => {
-                        // Only right at the edge of the range may the two disagree.
-                        let theta = (p.x.hypot(p.y)).atan2(p.z) as f64;
-                        assert!(
-                            (theta - lens.max_theta_rad()).abs() < 1e-5,
-                            "{p:?}: {e:?} vs {f:?}"
-                        );
-                    }
-                }
-            }
-        }
-    }
 
     fn psnr(a: &[u8], b: &[u8]) -> f64 {
         let mse = a

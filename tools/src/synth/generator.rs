@@ -23,13 +23,14 @@
 
 use f2m_runtime::lens::Calibration;
 use f2m_runtime::recording::{gt_flags, GroundTruth};
+use f2m_runtime::smpl::rotation::mat3_to_axis_angle;
 use f2m_runtime::smpl::{BodyModel, HEAD_JOINT, NUM_JOINTS};
 use glam::{Affine3A, Mat3, Vec2, Vec3};
 
 use super::appearance::{albedo, Split, Subject};
 use super::camera::{convert, ExactLens, FastLens, OutFormat, Sensor, SensorScratch};
 use super::mount::MountJitter;
-use super::pose::{euler_to_mat3, j, mat3_to_axis_angle, Activity, Clip};
+use super::pose::{euler_to_mat3, j, Activity, Clip};
 use super::raster::{draw_mesh, Canvas, DrawStats, Light, MeshScratch, RasterParams};
 use super::rng::{derive, Pcg32};
 use super::scene::{render_near, Blob, Capsule, FrameView, NearThing, Rays, Scene};
@@ -529,7 +530,8 @@ impl<'a> Generator<'a> {
             ..GroundTruth::default()
         };
         for (i, r) in rot_cam.iter().enumerate() {
-            gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).to_array();
+            // A rendered pose is a rotation; a degenerate one is written as no rotation.
+            gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).unwrap_or(Vec3::ZERO).to_array();
         }
         gt.transl_m = transl_cam.to_array();
         let mut in_image = 0u32;

@@ -12,9 +12,10 @@ use glam::{Affine3A, Mat3, Vec3};
 
 use super::rng::Pcg32;
 
-/// One subject's mount.
+/// One subject's mount parameters: offsets and angles that give the camera's pose
+/// ([`MountParams::cam_from_head`]); a calibration stores that pose as `lens::Mount`.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Mount {
+pub struct MountParams {
     pub forward_m: f32,
     pub up_m: f32,
     pub lateral_m: f32,
@@ -90,13 +91,13 @@ impl MountJitter {
     }
 
     /// `m` jittered at `t_s` seconds into the clip.
-    pub fn apply(&self, m: &Mount, t_s: f32) -> Mount {
+    pub fn apply(&self, m: &MountParams, t_s: f32) -> MountParams {
         let d = |k: usize| {
             self.offset[k]
                 + self.amp[k]
                     * (core::f32::consts::TAU * self.freq_hz[k] * t_s + self.phase_rad[k]).sin()
         };
-        Mount {
+        MountParams {
             forward_m: m.forward_m + d(0),
             up_m: m.up_m + d(1),
             lateral_m: m.lateral_m + d(2),
@@ -107,7 +108,7 @@ impl MountJitter {
     }
 }
 
-impl Mount {
+impl MountParams {
     /// Draw a mount within `r`.
     pub fn draw(rng: &mut Pcg32, r: &MountRanges) -> Self {
         Self {
@@ -145,7 +146,7 @@ mod tests {
 
     #[test]
     fn level_mount_looks_down_at_the_pitch() {
-        let m = Mount {
+        let m = MountParams {
             forward_m: 0.1,
             up_m: 0.05,
             lateral_m: 0.0,
@@ -169,7 +170,7 @@ mod tests {
 
     #[test]
     fn jitter_stays_within_a_few_degrees_and_a_centimetre() {
-        let m = Mount::draw(&mut Pcg32::new(1), &MOUNT_RANGES);
+        let m = MountParams::draw(&mut Pcg32::new(1), &MOUNT_RANGES);
         let mut rng = Pcg32::new(2);
         let mut moved = false;
         for _ in 0..200 {

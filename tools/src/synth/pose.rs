@@ -15,11 +15,12 @@
 //! and mirrored (`(x, y, z) -> (x, -y, -z)`) for the right. The documented ranges are
 //! in `docs/synth.md`.
 
-use glam::{Mat3, Quat, Vec3};
+use glam::Mat3;
+
+pub use f2m_runtime::smpl::NUM_JOINTS;
 
 use super::rng::Pcg32;
 
-pub const NUM_JOINTS: usize = 24;
 /// Seconds over which one activity fades into the next.
 pub const FADE_S: f32 = 0.6;
 
@@ -729,20 +730,6 @@ pub fn euler_to_mat3(e: [f32; 3]) -> Mat3 {
     Mat3::from_rotation_x(e[0]) * Mat3::from_rotation_y(e[1]) * Mat3::from_rotation_z(e[2])
 }
 
-/// Axis-angle (axis times angle, angle in `[0, pi]`) of a rotation matrix.
-pub fn mat3_to_axis_angle(m: Mat3) -> Vec3 {
-    let mut q = Quat::from_mat3(&m).normalize();
-    if q.w < 0.0 {
-        q = -q;
-    }
-    let (axis, angle) = q.to_axis_angle();
-    if angle.is_finite() && axis.is_finite() {
-        axis * angle
-    } else {
-        Vec3::ZERO
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -800,7 +787,7 @@ mod tests {
             [2.0, 0.4, -0.3],
         ] {
             let m = euler_to_mat3(e);
-            let aa = mat3_to_axis_angle(m);
+            let aa = f2m_runtime::smpl::rotation::mat3_to_axis_angle(m).unwrap();
             let back = if aa.length() > 0.0 {
                 Mat3::from_axis_angle(aa.normalize(), aa.length())
             } else {
