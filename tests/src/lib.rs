@@ -53,27 +53,29 @@ pub mod alloc {
     static ALL: AtomicU64 = AtomicU64::new(0);
     thread_local! {
         static MINE: Cell<u64> = const { Cell::new(0) };
+        static MINE_BYTES: Cell<u64> = const { Cell::new(0) };
     }
 
-    fn bump() {
+    fn bump(bytes: usize) {
         ALL.fetch_add(1, Ordering::Relaxed);
         // `try_with`: the slot may be gone while a thread shuts down.
         let _ = MINE.try_with(|c| c.set(c.get() + 1));
+        let _ = MINE_BYTES.try_with(|c| c.set(c.get() + bytes as u64));
     }
 
     // SAFETY: forwards every call to the system allocator unchanged; counting touches
     // only an atomic and a const-initialised thread-local (neither allocates).
     unsafe impl GlobalAlloc for Counting {
         unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            bump();
+            bump(layout.size());
             unsafe { System.alloc(layout) }
         }
         unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-            bump();
+            bump(layout.size());
             unsafe { System.alloc_zeroed(layout) }
         }
         unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-            bump();
+            bump(new_size);
             unsafe { System.realloc(ptr, layout, new_size) }
         }
         unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -89,5 +91,76 @@ pub mod alloc {
     /// Allocations made so far by every thread.
     pub fn all_threads() -> u64 {
         ALL.load(Ordering::SeqCst)
+    }
+
+    /// Bytes requested so far by the calling thread (allocations and the new sizes of
+    /// reallocations).
+    pub fn this_thread_bytes() -> u64 {
+        MINE_BYTES.with(Cell::get)
+    }
+
+    /// Runs `f` and returns its result with the allocations and bytes the calling thread
+    /// made during it.
+    pub fn counted<R>(f: impl FnOnce() -> R) -> (R, u64, u64) {
+        let (a0, b0) = (this_thread(), this_thread_bytes());
+        let r = f();
+        (r, this_thread() - a0, this_thread_bytes() - b0)
+    }
+}
+
+/// Pipelines built the way the tools build them, for the end-to-end tests.
+pub mod pipeline {
+    use std::path::Path;
+
+    use f2m_runtime::frame::{FrameLayout, PixelFormat};
+    use f2m_runtime::lens;
+    use f2m_runtime::pipeline::{PipelineBuilder, TableSource};
+    use f2m_runtime::recording::Reader;
+    use f2m_runtime::smpl::{BodyModel, JointDecoder};
+
+    /// The small synthetic recording the replay goldens are made from (4 frames, 128 x 128
+    /// RGB24, `f2m synth --size 128x128 --frames 4 --seed 3`).
+    pub const REPLAY_RECORDING: &str = "tests/fixtures/replay_small.f2mrec";
+
+    /// The joint decoder of the shipped open body model.
+    pub fn open_body_decoder() -> JointDecoder {
+        JointDecoder::from_body(&BodyModel::load(&super::models("body/open_body.npz")).unwrap())
+    }
+
+    /// A builder for `model` with the shipped `calib/default.toml`, tables built at start,
+    /// and the YUYV layout of that sensor (the headset's format).
+    pub fn default_calibration(model: &Path) -> (PipelineBuilder, FrameLayout) {
+        let calib_path = super::workspace_root().join("calib/default.toml");
+        let calib = lens::file::load(&calib_path).unwrap();
+        let (w, h) = (calib.width_px, calib.height_px);
+        let builder = PipelineBuilder {
+            model: model.to_path_buf(),
+            calibration: calib,
+            calibration_name: calib_path.display().to_string(),
+            decoder: open_body_decoder(),
+            tables: TableSource::Build,
+        };
+        (builder, FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w })
+    }
+
+    /// The recording `recording` (workspace-relative) and a builder for `model`
+    /// (workspace-relative) the way `f2m replay` builds it: the recording's stored
+    /// calibration (named `calibration_name`, or `<path> (stored calibration)`), tables
+    /// built at start, the open body model's decoder; with the first frame's layout.
+    pub fn replay(recording: &str, model: &str, calibration_name: Option<&str>) -> (Reader, PipelineBuilder, FrameLayout) {
+        let root = super::workspace_root();
+        let rec_path = root.join(recording);
+        let mut reader = Reader::open(&rec_path).unwrap();
+        let name = calibration_name.map_or_else(|| format!("{} (stored calibration)", rec_path.display()), str::to_owned);
+        let calib = lens::file::parse_toml(reader.calibration_toml(), &name, None).unwrap();
+        let layout = reader.read_meta(0).unwrap().layout;
+        let builder = PipelineBuilder {
+            model: root.join(model),
+            calibration: calib,
+            calibration_name: name,
+            decoder: open_body_decoder(),
+            tables: TableSource::Build,
+        };
+        (reader, builder, layout)
     }
 }

@@ -17,52 +17,22 @@
 //! cargo test --release -p f2m-tests --test official_parity tract_matches` (both written
 //! by the commands in `docs/official-checkpoint.md`, "Parity").
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-use f2m_runtime::frame::{FrameLayout, PixelFormat};
 use f2m_runtime::infer::{Engine, Shapes};
-use f2m_runtime::lens;
 use f2m_runtime::link::wire::FLAG_ROOT_RELATIVE;
 use f2m_runtime::model::meta::{ModelMeta, OutputForm};
-use f2m_runtime::pipeline::{PipelineBuilder, Pose, TableSource};
+use f2m_runtime::pipeline::Pose;
 use f2m_runtime::remap::{IMAGENET_MEAN, IMAGENET_STD};
 use f2m_runtime::smpl::npz::Npz;
 use f2m_runtime::smpl::rotation::nearest_rotation;
-use f2m_runtime::smpl::{BodyModel, JointDecoder, Mat3, Vec3, NUM_BETAS, NUM_JOINTS};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! { static ON: Cell<bool> = const { Cell::new(false) }; }
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use f2m_runtime::smpl::{Mat3, Vec3, NUM_BETAS, NUM_JOINTS};
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
+/// The allocations the calling thread makes in `f`.
 fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    ALLOCS.store(0, Ordering::SeqCst);
-    ON.with(|c| c.set(true));
-    let r = f();
-    ON.with(|c| c.set(false));
-    (r, ALLOCS.load(Ordering::SeqCst))
+    let (r, allocs, _) = f2m_tests::alloc::counted(f);
+    (r, allocs)
 }
 
 const N_OUT: usize = 229;
@@ -139,7 +109,7 @@ fn tract_matches_the_official_code() {
     assert_eq!(meta.output, OutputForm::Rotmat229);
     let mut engine = Engine::load(fixture(), Shapes { input_h: 224, input_w: 224, epe: None }).unwrap();
     assert_eq!(engine.n_params(), N_OUT);
-    let decoder = JointDecoder::from_body(&BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap());
+    let decoder = f2m_tests::pipeline::open_body_decoder();
     let plane = 224 * 224;
     println!("sample  params max rel   joints raw (m)   joints ortho (m)   |M-R|_F tract / official");
     for k in 0..g.n {
@@ -188,18 +158,8 @@ fn tract_matches_the_official_code() {
 
 #[test]
 fn pipeline_marks_the_pose_root_relative() {
-    let calib_path = f2m_tests::workspace_root().join("calib/default.toml");
-    let calib = lens::file::load(&calib_path).unwrap();
-    let (w, h) = (calib.width_px, calib.height_px);
-    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
-    let builder = PipelineBuilder {
-        model: fixture(),
-        calibration: calib,
-        calibration_name: calib_path.display().to_string(),
-        decoder: JointDecoder::from_body(&body),
-        tables: TableSource::Build,
-    };
-    let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w };
+    let (builder, layout) = f2m_tests::pipeline::default_calibration(&fixture());
+    let (w, h) = (layout.width_px, layout.height_px);
     let (mut pipeline, report) = builder.build(layout).unwrap();
     assert_eq!(report.input_hw, (224, 224));
     assert_eq!(pipeline.output_form(), OutputForm::Rotmat229);

@@ -4,68 +4,19 @@
 //! project's; it must be zero. tract's own per-run allocations are printed (they are
 //! tract's intermediate tensors, see `prior-art.md`).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-use f2m_runtime::frame::{FrameLayout, PixelFormat};
 use f2m_runtime::infer::N_PARAMS;
-use f2m_runtime::lens;
-use f2m_runtime::pipeline::{PipelineBuilder, Pose};
-use f2m_runtime::smpl::{BodyModel, JointDecoder};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static BYTES: AtomicU64 = AtomicU64::new(0);
-thread_local! { static ON: Cell<bool> = const { Cell::new(false) }; }
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-            BYTES.fetch_add(l.size() as u64, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-            BYTES.fetch_add(n as u64, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use f2m_runtime::pipeline::Pose;
+use f2m_tests::alloc::counted;
 
 #[global_allocator]
-static A: Counting = Counting;
-
-fn counted<R>(f: impl FnOnce() -> R) -> (R, u64, u64) {
-    ALLOCS.store(0, Ordering::SeqCst);
-    BYTES.store(0, Ordering::SeqCst);
-    ON.with(|c| c.set(true));
-    let r = f();
-    ON.with(|c| c.set(false));
-    (r, ALLOCS.load(Ordering::SeqCst), BYTES.load(Ordering::SeqCst))
-}
+static A: f2m_tests::alloc::Counting = f2m_tests::alloc::Counting;
 
 #[test]
 fn pipeline_stages_allocate_nothing_per_frame() {
-    let calib_path = f2m_tests::workspace_root().join("calib/default.toml");
-    let calib = lens::file::load(&calib_path).unwrap();
-    let (w, h) = (calib.width_px, calib.height_px);
-    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
-    let builder = PipelineBuilder {
-        model: f2m_tests::workspace_root().join("tests/fixtures/random_edge.onnx"),
-        calibration: calib,
-        calibration_name: calib_path.display().to_string(),
-        decoder: JointDecoder::from_body(&body),
-        tables: f2m_runtime::pipeline::TableSource::Build,
-    };
+    let model = f2m_tests::workspace_root().join("tests/fixtures/random_edge.onnx");
     // YUYV: the headset sensor's format; the remap converts to RGB on the fly.
-    let layout = FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w };
+    let (builder, layout) = f2m_tests::pipeline::default_calibration(&model);
+    let (w, h) = (layout.width_px, layout.height_px);
     let (mut pipeline, _) = builder.build(layout).unwrap();
     let frame: Vec<u8> = (0..(2 * w * h) as usize).map(|i| (i * 7 % 251) as u8).collect();
     let mut pose = Pose::default();

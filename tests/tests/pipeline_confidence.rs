@@ -13,32 +13,15 @@
 //! - Both: the packet's in-view mask is the set of joints whose 2D projection lies inside
 //!   the image, and the packet survives encode -> decode.
 
-use f2m_runtime::lens;
 use f2m_runtime::link::{Message, Repr, CONFIDENCE_UNKNOWN, MAX_PACKET_LEN};
 use f2m_runtime::pipeline::{
-    confidence_from_disagreement, confidence_from_error, confidence_from_estimates, PipelineBuilder, Pose,
+    confidence_from_disagreement, confidence_from_error, confidence_from_estimates, Pose,
 };
-use f2m_runtime::recording::Reader;
-use f2m_runtime::smpl::{BodyModel, JointDecoder};
-
-const RECORDING: &str = "tests/fixtures/replay_small.f2mrec";
+use f2m_tests::pipeline::REPLAY_RECORDING as RECORDING;
 
 fn run(model: &str, mut check: impl FnMut(&Pose, &[f32], Option<&[f32; 72]>, &f2m_runtime::link::LinkPose)) -> usize {
-    let root = f2m_tests::workspace_root();
-    let rec_path = root.join(RECORDING);
-    let mut reader = Reader::open(&rec_path).unwrap();
-    let name = format!("{} (stored calibration)", rec_path.display());
-    let calib = lens::file::parse_toml(reader.calibration_toml(), &name, None).unwrap();
-    let (w, h) = (calib.width_px as f32, calib.height_px as f32);
-    let layout = reader.read_meta(0).unwrap().layout;
-    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
-    let builder = PipelineBuilder {
-        model: root.join(model),
-        calibration: calib,
-        calibration_name: name,
-        decoder: JointDecoder::from_body(&body),
-        tables: f2m_runtime::pipeline::TableSource::Build,
-    };
+    let (mut reader, builder, layout) = f2m_tests::pipeline::replay(RECORDING, model, None);
+    let (w, h) = (builder.calibration.width_px as f32, builder.calibration.height_px as f32);
     let (mut pipeline, _) = builder.build(layout).unwrap();
     let (mut buf, mut pose, mut frames) = (Vec::new(), Pose::default(), 0);
     let mut bytes = [0u8; MAX_PACKET_LEN];
@@ -142,19 +125,8 @@ fn error_head_and_joints_aux_give_the_geometric_mean_confidence() {
 /// the shape expected.
 #[test]
 fn an_error_output_of_the_wrong_shape_is_refused() {
-    let root = f2m_tests::workspace_root();
-    let rec_path = root.join(RECORDING);
-    let mut reader = Reader::open(&rec_path).unwrap();
-    let calib = lens::file::parse_toml(reader.calibration_toml(), "stored", None).unwrap();
-    let layout = reader.read_meta(0).unwrap().layout;
-    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
-    let builder = PipelineBuilder {
-        model: root.join("tests/fixtures/replay_linear_err_bad.onnx"),
-        calibration: calib,
-        calibration_name: "stored".into(),
-        decoder: JointDecoder::from_body(&body),
-        tables: f2m_runtime::pipeline::TableSource::Build,
-    };
+    let (_, builder, layout) =
+        f2m_tests::pipeline::replay(RECORDING, "tests/fixtures/replay_linear_err_bad.onnx", Some("stored"));
     let err = builder.build(layout).err().expect("a 2-value error_mm must be refused").to_string();
     assert!(
         err.contains("replay_linear_err_bad.onnx") && err.contains("error_mm") && err.contains("has 2 values, expected 1"),

@@ -20,13 +20,9 @@
 //! tests/fixtures/replay_small.f2mrec --model tests/fixtures/<model>.onnx --write-golden
 //! tests/golden/<golden>.json`.
 
-use f2m_runtime::lens;
-use f2m_runtime::pipeline::{PipelineBuilder, Pose};
-use f2m_runtime::recording::Reader;
-use f2m_runtime::smpl::{BodyModel, JointDecoder};
+use f2m_runtime::pipeline::Pose;
+use f2m_tests::pipeline::REPLAY_RECORDING as RECORDING;
 use serde_json::Value;
-
-const RECORDING: &str = "tests/fixtures/replay_small.f2mrec";
 
 struct Worst {
     joints_m: f64,
@@ -35,24 +31,11 @@ struct Worst {
 }
 
 fn run_golden(model: &str, golden: &str) -> Worst {
-    let root = f2m_tests::workspace_root();
     let g: Value = serde_json::from_str(&std::fs::read_to_string(f2m_tests::golden(golden)).unwrap()).unwrap();
     assert_eq!(g["recording"].as_str(), Some(RECORDING), "{golden}: field `recording`");
     assert_eq!(g["model"].as_str(), Some(model), "{golden}: field `model`");
 
-    let rec_path = root.join(RECORDING);
-    let mut reader = Reader::open(&rec_path).unwrap();
-    let name = format!("{} (stored calibration)", rec_path.display());
-    let calib = lens::file::parse_toml(reader.calibration_toml(), &name, None).unwrap();
-    let layout = reader.read_meta(0).unwrap().layout;
-    let body = BodyModel::load(&f2m_tests::models("body/open_body.npz")).unwrap();
-    let builder = PipelineBuilder {
-        model: root.join(model),
-        calibration: calib,
-        calibration_name: name,
-        decoder: JointDecoder::from_body(&body),
-        tables: f2m_runtime::pipeline::TableSource::Build,
-    };
+    let (mut reader, builder, layout) = f2m_tests::pipeline::replay(RECORDING, model, None);
     let (mut pipeline, _) = builder.build(layout).unwrap();
 
     let frames = g["frames"].as_array().unwrap();

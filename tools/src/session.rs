@@ -1,4 +1,4 @@
-//! What `replay`, `profile` and `eval` share: the shipped defaults, and building a
+//! What `replay`, `profile`, `eval` and `export` share: the shipped defaults, and building a
 //! pipeline for a recording (its own lens calibration, the shipped tables when they were
 //! made for that lens, otherwise tables built at start).
 
@@ -9,6 +9,7 @@ use f2m_runtime::frame::FrameLayout;
 use f2m_runtime::lens::{self, Calibration};
 use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::pipeline::{BuildReport, Pipeline, PipelineBuilder, TableSource};
+use f2m_runtime::recording::Reader;
 use f2m_runtime::smpl::{BodyModel, JointDecoder};
 use f2m_runtime::table::TableFile;
 
@@ -163,6 +164,20 @@ pub fn build_pipeline(
         .with_context(|| format!("building the pipeline for model {}", model.display()))?;
     pipeline.set_threads(threads as usize).with_context(|| format!("model {}", model.display()))?;
     Ok(Built { pipeline, report })
+}
+
+/// Open the recording `rec` (at least one complete frame) and build the pipeline for its
+/// stored calibration and its first frame's layout, as `eval` and `export bvh` do.
+pub fn open_recording_pipeline(rec: &Path, pipe: &PipelineArgs, body: &Path) -> Result<(Reader, Built)> {
+    let mut reader = Reader::open(rec).with_context(|| format!("opening the recording {}", rec.display()))?;
+    if reader.frame_count() == 0 {
+        anyhow::bail!("{}: the recording holds no complete frame", rec.display());
+    }
+    let calib = recording_calibration(reader.calibration_toml(), rec)?;
+    let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
+    let name = format!("{} (stored calibration)", rec.display());
+    let built = build_pipeline(&pipe.model(), body, pipe.tables.as_deref(), calib, &name, layout, pipe.threads)?;
+    Ok((reader, built))
 }
 
 /// The One Euro filter on the command line (`f2m_runtime::filter`), shared by `replay`,

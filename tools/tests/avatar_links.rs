@@ -14,7 +14,7 @@
 //! - A non-loopback destination is refused unless `--allow-remote-osc`.
 
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -24,12 +24,11 @@ use f2m_runtime::link::osc::rosc::{self, OscPacket, OscType};
 use glam::{Quat, Vec3};
 use serde_json::Value;
 
+mod common;
+use common::{root};
+
 const REC: &str = "models/demo/demo.f2mrec";
 const ROOT_HEIGHT_M: f32 = 1.6;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("f2m_avatar_{}_{name}", std::process::id()));

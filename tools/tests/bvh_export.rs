@@ -13,24 +13,15 @@
 //!   `tests/peers/bvh/blender_import.py`), when `blender` is on the PATH; skipped loudly
 //!   otherwise.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use glam::{Mat3, Vec3};
 use serde_json::Value;
 
+mod common;
+use common::{f2m, root};
+
 const REC: &str = "models/demo/demo.f2mrec";
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn f2m(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(out.status.success(), "f2m {args:?}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    stdout
-}
 
 struct BvhJoint {
     name: String,

@@ -3,15 +3,13 @@
 //! field of view and model, and `f2m equirect` runs on an image of its sensor size; the
 //! held-out lens is the equisolid projection it claims to be.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use f2m_runtime::lens::{Calibration, Lens};
 use glam::Vec3;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::{root};
 
 /// (file, training lens?, model name, width, height, full FOV degrees)
 const LENSES: [(&str, bool, &str, u32, u32, f64); 4] = [

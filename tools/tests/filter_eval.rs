@@ -3,21 +3,10 @@
 //! --filter on`: the joint jitter (mean acceleration) at least halves and MPJPE gets no
 //! worse than 3 mm. Without `--filter` eval reports no filtered numbers (off unless asked).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
 use serde_json::Value;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn f2m(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(out.status.success(), "f2m {args:?}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    stdout
-}
+mod common;
+use common::f2m;
 
 #[test]
 fn default_filter_halves_jitter_without_costing_accuracy() {

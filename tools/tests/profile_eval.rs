@@ -8,26 +8,11 @@ use std::sync::OnceLock;
 
 use serde_json::Value;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::{f2m, root};
 
 fn tmp_dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("f2m_profile_eval_test_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn f2m(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "f2m {args:?} failed: {}\nstdout:\n{stdout}\nstderr:\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
+    common::scratch_dir("profile_eval_test")
 }
 
 /// The 6-frame recording, made once for all tests of this file.

@@ -2,16 +2,8 @@
 //! run goes on; a missing or malformed model and tables made for another lens or model
 //! are refused with an error that names the file.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn f2m(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_f2m")).current_dir(root()).args(args).output().unwrap()
-}
+mod common;
+use common::{f2m_output as f2m, root};
 
 const REC: &str = "tests/fixtures/replay_small.f2mrec";
 const MODEL: &str = "tests/fixtures/random_edge.onnx";

@@ -14,14 +14,11 @@ use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
 use f2m_runtime::smpl::{BodyModel, HEAD_JOINT};
 use glam::{Affine3A, Mat3, Vec3};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::{root};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("f2m_synth_test_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch_dir("synth_test").join(name)
 }
 
 fn synth(out: &Path, extra: &[&str]) {

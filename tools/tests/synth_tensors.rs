@@ -6,8 +6,7 @@
 //! recording and the tensors), reads the recording with the runtime's reader, remaps each
 //! payload with the runtime's `Remapper` from the `f2m tables` table, and compares.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 
 use f2m_runtime::lens::file::parse_toml;
 use f2m_runtime::recording::Reader;
@@ -16,22 +15,11 @@ use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
 use f2m_runtime::table::TableFile;
 use glam::Vec3;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::f2m_output as f2m;
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("f2m_synth_tensors_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn f2m(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_f2m"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap()
+    common::scratch_dir("synth_tensors").join(name)
 }
 
 fn ok(args: &[&str]) {

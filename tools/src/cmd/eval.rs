@@ -36,7 +36,6 @@ use anyhow::{bail, Context, Result};
 use f2m_runtime::lens::{file::parse_toml, Calibration};
 use f2m_runtime::metrics::{mpjpe, pa_errors, pa_mpjpe};
 use f2m_runtime::pipeline::Pose;
-use f2m_runtime::recording::Reader;
 use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
 use f2m_runtime::smpl::{BodyModel, NUM_BETAS, NUM_JOINTS};
 use glam::{Mat3, Vec3};
@@ -364,15 +363,9 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 fn eval_recording(a: &Args, rec: &Path, body_path: &Path, acc: &mut Acc, notes: &mut Vec<String>) -> Result<()> {
-    let mut reader = Reader::open(rec).with_context(|| format!("opening the recording {}", rec.display()))?;
+    let (mut reader, built) = session::open_recording_pipeline(rec, &a.pipe, body_path)?;
     let n = reader.frame_count();
-    if n == 0 {
-        bail!("{}: the recording holds no complete frame", rec.display());
-    }
-    let calib = session::recording_calibration(reader.calibration_toml(), rec)?;
-    let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
     let model = a.pipe.model();
-    let built = session::build_pipeline(&model, body_path, a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout, a.pipe.threads)?;
     let mut pipeline = built.pipeline;
     println!("model {} ({}), tables: {}", model.display(), built.report.meta_variant, built.report.tables_from);
     let mut buf = Vec::new();

@@ -25,7 +25,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use f2m_runtime::link::avatar::{SMPL_JOINT_NAMES, SMPL_PARENTS};
 use f2m_runtime::pipeline::Pose;
-use f2m_runtime::recording::Reader;
 use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
 use f2m_runtime::smpl::NUM_JOINTS;
 use glam::{EulerRot, Mat3, Quat, Vec3};
@@ -218,15 +217,8 @@ fn write_joint(s: &mut String, j: usize, depth: usize, offsets: &[Vec3; NUM_JOIN
 
 fn from_recording(a: &BvhArgs) -> Result<Vec<Frame>> {
     let rec = &a.input;
-    let mut reader = Reader::open(rec).with_context(|| format!("opening the recording {}", rec.display()))?;
+    let (mut reader, built) = session::open_recording_pipeline(rec, &a.pipe, &a.pipe.decoder_body())?;
     let n = reader.frame_count();
-    if n == 0 {
-        bail!("{}: the recording holds no complete frame", rec.display());
-    }
-    let calib = session::recording_calibration(reader.calibration_toml(), rec)?;
-    let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
-    let model = a.pipe.model();
-    let built = session::build_pipeline(&model, &a.pipe.decoder_body(), a.pipe.tables.as_deref(), calib, &format!("{} (stored calibration)", rec.display()), layout, a.pipe.threads)?;
     let mut pipeline = built.pipeline;
     let mut filter = match a.filter.params(false)? {
         Some(p) => Some(f2m_runtime::filter::PoseFilter::new(p)?),

@@ -413,22 +413,18 @@ mod tests {
         smooth: false,
     };
 
+    /// `draw_mesh` with the tests' parameters and light.
+    fn draw(canvas: &mut Canvas, lens: &Pinhole, (v, a, f): (&[Vec3], &[[f32; 3]], &[[u32; 3]]), scratch: &mut MeshScratch) -> DrawStats {
+        draw_mesh(canvas, lens, &PARAMS, v, a, f, &LIGHT, scratch)
+    }
+
     #[test]
     fn square_covers_exactly_its_pixels_and_culls_its_back() {
         let lens = Pinhole { f: 16.0, c: 16.0 };
         let (v, a, f) = quad(1.0, 0.25, [200.0, 100.0, 50.0]);
         let mut canvas = Canvas::new(32, 32);
         let mut scratch = MeshScratch::new(4);
-        let st = draw_mesh(
-            &mut canvas,
-            &lens,
-            &PARAMS,
-            &v,
-            &a,
-            &f,
-            &LIGHT,
-            &mut scratch,
-        );
+        let st = draw(&mut canvas, &lens, (&v, &a, &f), &mut scratch);
         // The square spans u, v in [12, 20]: pixel centres 12.5..19.5, 8 x 8 pixels.
         assert_eq!(st.drawn, 2);
         assert_eq!(st.pixels, 64, "the shared diagonal is written once: {st:?}");
@@ -438,16 +434,7 @@ mod tests {
         // Reversed winding: both triangles are back faces.
         let back: Vec<[u32; 3]> = f.iter().map(|t| [t[0], t[2], t[1]]).collect();
         canvas.clear();
-        let st = draw_mesh(
-            &mut canvas,
-            &lens,
-            &PARAMS,
-            &v,
-            &a,
-            &back,
-            &LIGHT,
-            &mut scratch,
-        );
+        let st = draw(&mut canvas, &lens, (&v, &a, &back), &mut scratch);
         assert_eq!((st.drawn, st.back), (0, 2));
     }
 
@@ -506,16 +493,7 @@ mod tests {
             };
             let mut canvas = Canvas::new(32, 32);
             let mut scratch = MeshScratch::new(v.len());
-            draw_mesh(
-                &mut canvas,
-                &lens,
-                &PARAMS,
-                &v,
-                &a,
-                &faces,
-                &LIGHT,
-                &mut scratch,
-            );
+            draw(&mut canvas, &lens, (&v, &a, &faces), &mut scratch);
             let close = |a: [f32; 3], b: [f32; 3]| {
                 a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() < 1e-3)
             };
@@ -540,28 +518,10 @@ mod tests {
         let (v, a, f) = quad(0.005, 0.001, [1.0; 3]);
         let mut canvas = Canvas::new(32, 32);
         let mut scratch = MeshScratch::new(4);
-        let st = draw_mesh(
-            &mut canvas,
-            &lens,
-            &PARAMS,
-            &v,
-            &a,
-            &f,
-            &LIGHT,
-            &mut scratch,
-        );
+        let st = draw(&mut canvas, &lens, (&v, &a, &f), &mut scratch);
         assert_eq!((st.drawn, st.near), (0, 2));
         let (v, a, f) = quad(-1.0, 0.1, [1.0; 3]);
-        let st = draw_mesh(
-            &mut canvas,
-            &lens,
-            &PARAMS,
-            &v,
-            &a,
-            &f,
-            &LIGHT,
-            &mut scratch,
-        );
+        let st = draw(&mut canvas, &lens, (&v, &a, &f), &mut scratch);
         assert_eq!((st.drawn, st.out_of_lens), (0, 2));
     }
 }
