@@ -5,10 +5,8 @@
 //! its centre is `(i + 0.5, j + 0.5)`. A dot or line covers the pixels whose centres lie
 //! within `radius_px` of it. Everything is clipped to the image; nothing allocates.
 
-/// SMPL's kinematic tree: the parent of each of the 24 joints (`u8::MAX` for the root).
-pub const SMPL_PARENTS: [u8; 24] = [
-    255, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
-];
+/// SMPL's kinematic tree (the runtime's).
+pub use f2m_runtime::smpl::SMPL_PARENTS;
 
 /// A packed RGB8 image borrowed for drawing (`data.len() >= width * height * 3`).
 pub struct Canvas<'a> {

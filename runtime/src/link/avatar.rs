@@ -20,17 +20,8 @@ use glam::{EulerRot, Quat, Vec3};
 
 use super::wire::{LinkPose, NUM_JOINTS};
 
-/// SMPL's kinematic tree: parent of each joint (`u8::MAX` for the pelvis).
-pub const SMPL_PARENTS: [u8; NUM_JOINTS] =
-    [255, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
-
-/// SMPL joint names, in order.
-pub const SMPL_JOINT_NAMES: [&str; NUM_JOINTS] = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hand", "right_hand",
-];
+/// SMPL's kinematic tree and joint names (the `smpl` module's, here for the bone code).
+pub use crate::smpl::{SMPL_JOINT_NAMES, SMPL_PARENTS};
 
 /// The SMPL joints that have a Unity `HumanBodyBones` bone, with its name. SMPL 22 and
 /// 23 (the hand ends, past the wrists) have none: VMC's finger bones start at the

@@ -200,9 +200,7 @@ pub(super) mod tests {
     use super::*;
     use crate::smpl::rotation::axis_angle_to_mat3;
 
-    /// SMPL's kinematic tree.
-    pub const SMPL_PARENTS: [u8; NUM_JOINTS] =
-        [ROOT_PARENT, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+    pub use crate::smpl::SMPL_PARENTS;
 
     /// A decoder with deterministic, non-trivial values.
     pub fn test_decoder() -> JointDecoder {

@@ -53,5 +53,19 @@ pub const ROOT_PARENT: u8 = u8::MAX;
 /// The SMPL head joint, whose frame the pipeline uses for the mount extrinsics.
 pub const HEAD_JOINT: usize = 15;
 
+/// SMPL's kinematic tree: the parent of each joint ([`ROOT_PARENT`] for the pelvis). A
+/// body model file carries its own (`kintree_table`); this is SMPL's, for the tools
+/// (skeleton drawings, BVH, avatar bones) and tests.
+pub const SMPL_PARENTS: [u8; NUM_JOINTS] =
+    [ROOT_PARENT, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+
+/// SMPL's joint names, in joint order.
+pub const SMPL_JOINT_NAMES: [&str; NUM_JOINTS] = [
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
+    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+    "left_wrist", "right_wrist", "left_hand", "right_hand",
+];
+
 const _: () = assert!(NUM_JOINTS <= ROOT_PARENT as usize);
 const _: () = assert!(NUM_POSE_FEATURES == 207);

@@ -37,18 +37,12 @@ use f2m_runtime::lens::{file::parse_toml, Calibration};
 use f2m_runtime::metrics::{mpjpe, pa_errors, pa_mpjpe};
 use f2m_runtime::pipeline::Pose;
 use f2m_runtime::smpl::rotation::axis_angle_to_mat3;
-use f2m_runtime::smpl::{BodyModel, NUM_BETAS, NUM_JOINTS};
+use f2m_runtime::smpl::{BodyModel, NUM_BETAS, NUM_JOINTS, SMPL_JOINT_NAMES};
 use glam::{Mat3, Vec3};
 use serde_json::{json, Map, Value};
 
 use crate::session;
 
-/// SMPL's 24 joint names, in joint order.
-pub const SMPL_JOINT_NAMES: [&str; NUM_JOINTS] = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle", "right_ankle",
-    "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head", "left_shoulder",
-    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand",
-];
 
 #[derive(clap::Args)]
 pub struct Args {
