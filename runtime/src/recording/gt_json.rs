@@ -6,7 +6,7 @@
 use serde_json::{Map, Value};
 
 use super::wire::{gt_flags, GroundTruth};
-use super::JOINTS;
+use crate::smpl::NUM_JOINTS as JOINTS;
 
 /// Why a line is refused: the place, the field and what was expected, in words.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
