@@ -203,7 +203,10 @@ impl EarlyReporter {
 }
 
 /// `--trust`: every file the daemon will read as an artefact must carry a valid signature.
-fn verify_artefacts(cfg: &Config, pk: &f2m_runtime::signing::VerifyingKey) -> Result<()> {
+/// Returns whether the model's compiled form (`f2m compile`) may be used: only when it is
+/// signed too (an unsigned or changed one is passed over, with a warning, for the ONNX
+/// graph, which is verified).
+fn verify_artefacts(cfg: &Config, pk: &f2m_runtime::signing::VerifyingKey) -> Result<bool> {
     let mut files = vec![("model", cfg.model.clone())];
     if let config::TablesSpec::Dir(d) = &cfg.tables {
         files.push(("tables", d.join("remap.f2mt")));
@@ -219,7 +222,17 @@ fn verify_artefacts(cfg: &Config, pk: &f2m_runtime::signing::VerifyingKey) -> Re
     for (what, f) in files {
         f2m_runtime::signing::verify(&f, pk).with_context(|| format!("refusing the {what}"))?;
     }
-    Ok(())
+    let compiled = f2m_runtime::infer::compiled_path(&cfg.model);
+    if !compiled.exists() {
+        return Ok(false);
+    }
+    match f2m_runtime::signing::verify(&compiled, pk) {
+        Ok(()) => Ok(true),
+        Err(e) => {
+            eprintln!("fish2meshd: WARNING: not using the compiled graph: {e}; loading {} instead", cfg.model.display());
+            Ok(false)
+        }
+    }
 }
 
 fn run() -> Result<()> {
@@ -233,8 +246,9 @@ fn run() -> Result<()> {
         f2m_runtime::signing::verify(cfg_path, pk).context("refusing the configuration")?;
     }
     let cfg = Config::load(cli.config.as_deref())?.with_cli(&cli)?;
+    let mut use_compiled = true;
     if let Some(pk) = &trusted {
-        verify_artefacts(&cfg, pk)?;
+        use_compiled = verify_artefacts(&cfg, pk)?;
         eprintln!("fish2meshd: every artefact verified under key {}", f2m_runtime::signing::key_id(pk));
     }
     install_signal_handlers();
@@ -323,6 +337,7 @@ fn run() -> Result<()> {
         calibration_name: calib_name,
         decoder,
         tables: flash::table_source(&cfg.tables)?,
+        use_compiled,
     };
     let (pipeline, report) = match builder.build(layout).and_then(|(mut p, r)| {
         p.set_threads(cfg.threads)?;
@@ -343,16 +358,20 @@ fn run() -> Result<()> {
         }
     };
     eprintln!(
-        "fish2meshd: {} -> model {} ({}, id {:016x}, {}x{}), tables {}, ready in {:.0} ms",
+        "fish2meshd: {} -> model {} ({}, id {:016x}, {}x{}, graph: {}), tables {}, ready in {:.0} ms",
         source.describe(),
         cfg.model.display(),
         report.meta_variant,
         report.model_id,
         report.input_hw.1,
         report.input_hw.0,
+        report.graph_from.describe(),
         report.tables_from,
         report.load_ms
     );
+    if let Some(w) = report.graph_from.warning() {
+        eprintln!("fish2meshd: WARNING: {w}");
+    }
     if let Some(note) = &cfg.model_note {
         eprintln!("fish2meshd: shipped default graph for this CPU ({note}); --model or `model` in the config picks another");
     }

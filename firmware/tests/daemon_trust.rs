@@ -137,3 +137,26 @@ fn a_tampered_config_or_calibration_is_refused() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("refusing the calibration"), "{stderr}");
 }
+
+#[test]
+fn the_compiled_graph_is_used_only_when_signed() {
+    let dir = stage("compiled");
+    for ext in ["", ".sig"] {
+        std::fs::copy(root().join(format!("models/edge/edge_f32.nnef.tar{ext}")), dir.join(format!("edge_f32.nnef.tar{ext}"))).unwrap();
+    }
+    let out = run(&dir, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("graph: compiled"), "signed compiled graph: {stderr}");
+    // Tampered: passed over with a warning naming it, and the verified ONNX graph runs.
+    flip_a_byte(&dir.join("edge_f32.nnef.tar"));
+    let out = run(&dir, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("not using the compiled graph") && stderr.contains("edge_f32.nnef.tar"), "{stderr}");
+    assert!(stderr.contains("graph: ONNX"), "{stderr}");
+    // Unsigned: the same.
+    std::fs::remove_file(dir.join("edge_f32.nnef.tar.sig")).unwrap();
+    let out = run(&dir, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("not using the compiled graph") && stderr.contains("graph: ONNX"), "{stderr}");
+}

@@ -40,6 +40,10 @@ echo "== demo recording and the default lens's tables; signatures"
 models/demo/make_demo.sh
 chmod 600 keys/dev-signing.secret
 cargo build --workspace --release -q
+# The device's compiled graph (decluttered NNEF, tagged with the new model id; checked
+# against the ONNX graph). tract's NNEF cannot hold the int8 graph's quantisation ops, so
+# the int8 form loads from ONNX.
+target/release/f2m compile models/edge/edge_f32.onnx
 target/release/f2m sign --key keys/dev-signing.secret models/edge/edge_f32.onnx models/edge/edge_int8.onnx \
-    models/edge/tables/remap.f2mt models/edge/tables/epe.f2mt
+    models/edge/edge_f32.nnef.tar models/edge/tables/remap.f2mt models/edge/tables/epe.f2mt
 echo "== done: now cargo test --workspace --release, then update models/edge/MODEL_CARD.md from $OUT"

@@ -214,8 +214,10 @@ fn phases(path: &Path) -> Result<()> {
         let t0 = Instant::now();
         let back = nnef.model_for_path(&nnef_path)?;
         t[8] = ms(t0);
+        // The archive holds a decluttered graph: only the codegen passes are left.
         let t0 = Instant::now();
-        let opt2 = back.into_optimized()?;
+        let mut opt2 = back;
+        opt2.optimize()?;
         t[9] = ms(t0);
         let t0 = Instant::now();
         let plan2 = opt2.into_runnable()?;
@@ -240,7 +242,7 @@ fn phases(path: &Path) -> Result<()> {
         "into_runnable + spawn",
         "first run",
         "NNEF (decluttered): load",
-        "NNEF: into_optimized",
+        "NNEF: optimize (codegen only)",
         "NNEF: runnable + spawn + first run",
     ]
     .iter()

@@ -1,8 +1,9 @@
 //! tract inference for the Fish2Mesh graph: load once, run per frame.
 //!
 //! Contract:
-//! - [`Engine::load`] reads an ONNX file (or a tract NNEF archive, `.nnef.tgz` / `.nnef.tar`,
-//!   written once by `f2m convert`, which loads several times faster), pins the input facts
+//! - [`Engine::load`] reads an ONNX file (or a tract NNEF archive, `.nnef.tgz` / `.nnef.tar`),
+//!   and [`Engine::load_compiled`] the compiled form `f2m compile` wrote beside it (the
+//!   decluttered graph as NNEF, tagged with the model id: half the cold start), pins the input facts
 //!   to the model's fixed shapes (`image` `[1, 3, H, W]`, `epe` `[1, T, C]`), optimises the
 //!   graph, and spawns one `SimpleState` that every frame reuses.
 //! - The image tensor is allocated once. Per frame the caller writes the remapped,
@@ -148,6 +149,39 @@ pub struct Shapes {
     pub epe: Option<(usize, usize)>,
 }
 
+/// Whether [`Engine::load_compiled`] used the compiled graph.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CompiledUse {
+    /// None beside the model: loaded from ONNX.
+    None,
+    /// Loaded from this archive.
+    Used(PathBuf),
+    /// This archive is there but was not used (another model's, or unreadable): loaded
+    /// from ONNX.
+    Stale { path: PathBuf, why: String },
+}
+
+impl CompiledUse {
+    /// Where the graph came from, in a few words (`compiled <file>` or `ONNX`).
+    pub fn describe(&self) -> String {
+        match self {
+            CompiledUse::Used(p) => format!("compiled {}", p.display()),
+            CompiledUse::None | CompiledUse::Stale { .. } => "ONNX".to_string(),
+        }
+    }
+
+    /// A warning to print when a compiled graph was there but passed over.
+    pub fn warning(&self) -> Option<String> {
+        match self {
+            CompiledUse::Stale { path, why } => Some(format!(
+                "not using the compiled graph {} ({why}); loaded the ONNX graph (run `f2m compile` again)",
+                path.display()
+            )),
+            _ => None,
+        }
+    }
+}
+
 pub struct Engine {
     path: PathBuf,
     plan: Arc<TypedRunnableModel>,
@@ -176,40 +210,122 @@ fn is_nnef(path: &Path) -> bool {
     name.ends_with(".nnef.tgz") || name.ends_with(".nnef.tar") || name.ends_with(".nnef")
 }
 
+/// The property of a compiled graph ([`compile`]) that names the model it was compiled
+/// from ([`crate::model::meta::ModelMeta::model_id`], as i64 bits).
+pub const COMPILED_MODEL_ID: &str = "f2m.model_id";
+
+/// Where [`compile`] puts the compiled form of `model.onnx`, and where
+/// [`Engine::load_compiled`] looks for it: `model.nnef.tar` beside it.
+pub fn compiled_path(onnx: &Path) -> PathBuf {
+    onnx.with_extension("nnef.tar")
+}
+
+/// The ONNX graph read, its input facts pinned, typed (not yet decluttered).
+fn typed_from_onnx(path: &Path, shapes: Shapes) -> Result<TypedModel, EngineError> {
+    let load_err = |e: TractError| EngineError::Load { path: path.to_path_buf(), source: e };
+    let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
+    let (h, w) = (shapes.input_h, shapes.input_w);
+    let mut m = tract_onnx::onnx().model_for_path(path).map_err(load_err)?;
+    if m.inputs.len() != expected_inputs {
+        return Err(EngineError::InputCount { path: path.to_path_buf(), expected: expected_inputs, found: m.inputs.len() });
+    }
+    let opt = |e: TractError| EngineError::Optimise { path: path.to_path_buf(), h, w, source: e };
+    m.set_input_fact(0, f32::fact([1, 3, h, w]).into()).map_err(opt)?;
+    if let Some((t, c)) = shapes.epe {
+        m.set_input_fact(1, f32::fact([1, t, c]).into()).map_err(opt)?;
+    }
+    m.into_typed().map_err(opt)
+}
+
+/// Translate time: the ONNX graph at `onnx` with its shapes pinned and tract's declutter
+/// passes done, written as an uncompressed tract NNEF archive at `out` (through
+/// `out.partial`, renamed when complete), tagged with `model_id`. Loading it
+/// ([`Engine::load_compiled`]) skips the protobuf, the typing and the declutter passes,
+/// about half of a cold start.
+pub fn compile(onnx: &Path, shapes: Shapes, model_id: u64, out: &Path) -> Result<(), EngineError> {
+    let (h, w) = (shapes.input_h, shapes.input_w);
+    let opt = |e: TractError| EngineError::Optimise { path: onnx.to_path_buf(), h, w, source: e };
+    let mut m = typed_from_onnx(onnx, shapes)?.into_decluttered().map_err(opt)?;
+    m.properties.insert(COMPILED_MODEL_ID.to_string(), tract_onnx::prelude::tensor0(model_id as i64).into_arc_tensor());
+    let write_err = |e: TractError| EngineError::Load { path: out.to_path_buf(), source: e };
+    let mut partial = out.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let file = std::fs::File::create(&partial).map_err(|e| write_err(e.into()))?;
+    let nnef = tract_nnef::nnef().with_onnx();
+    let written = nnef.write_to_tar(&m, std::io::BufWriter::new(file)).and_then(|mut w| {
+        std::io::Write::flush(&mut w)?;
+        Ok(())
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&partial);
+        return Err(write_err(e));
+    }
+    std::fs::rename(&partial, out).map_err(|e| write_err(e.into()))?;
+    Ok(())
+}
+
+/// The model id a compiled archive was made from (its [`COMPILED_MODEL_ID`] property).
+fn compiled_model_id(m: &TypedModel) -> Option<u64> {
+    let t = m.properties.get(COMPILED_MODEL_ID)?;
+    t.cast_to_scalar::<i64>().ok().map(|v| v as u64)
+}
+
 impl Engine {
     /// Load, pin shapes, optimise, and spawn the state.
     pub fn load(path: impl AsRef<Path>, shapes: Shapes) -> Result<Engine, EngineError> {
         let path = path.as_ref().to_path_buf();
         let load_err = |e: TractError| EngineError::Load { path: path.clone(), source: e };
         let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
-        let (h, w) = (shapes.input_h, shapes.input_w);
-        let typed: TypedModel = if is_nnef(&path) {
+        if is_nnef(&path) {
             let nnef = tract_nnef::nnef().with_onnx();
             let m = nnef.model_for_path(&path).map_err(load_err)?;
             if m.inputs.len() != expected_inputs {
-                return Err(EngineError::InputCount {
-                    path,
-                    expected: expected_inputs,
-                    found: m.inputs.len(),
-                });
+                return Err(EngineError::InputCount { path, expected: expected_inputs, found: m.inputs.len() });
             }
-            m
-        } else {
-            let mut m = tract_onnx::onnx().model_for_path(&path).map_err(load_err)?;
-            if m.inputs.len() != expected_inputs {
-                return Err(EngineError::InputCount {
-                    path,
-                    expected: expected_inputs,
-                    found: m.inputs.len(),
-                });
+            // Ours (tagged by `compile`) are decluttered already; anything else gets the
+            // whole pipeline.
+            let decluttered = compiled_model_id(&m).is_some();
+            return Self::from_typed(path, m, shapes, decluttered);
+        }
+        let typed = typed_from_onnx(&path, shapes)?;
+        Self::from_typed(path, typed, shapes, false)
+    }
+
+    /// [`Engine::load`] of `onnx` through its compiled form ([`compile`],
+    /// [`compiled_path`]) when that exists and was made from this very model
+    /// (`model_id`); otherwise from the ONNX file. Returns the engine and whether the
+    /// compiled form was used, or why not (`Err(reason)`; `Ok` when none is there).
+    pub fn load_compiled(onnx: impl AsRef<Path>, shapes: Shapes, model_id: u64) -> Result<(Engine, CompiledUse), EngineError> {
+        let onnx = onnx.as_ref();
+        let compiled = compiled_path(onnx);
+        if onnx.extension().is_some_and(|e| e == "onnx") && compiled.is_file() {
+            let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
+            let nnef = tract_nnef::nnef().with_onnx();
+            match nnef.model_for_path(&compiled) {
+                Ok(m) if compiled_model_id(&m) == Some(model_id) && m.inputs.len() == expected_inputs => {
+                    let e = Self::from_typed(onnx.to_path_buf(), m, shapes, true)?;
+                    return Ok((e, CompiledUse::Used(compiled)));
+                }
+                Ok(m) => {
+                    let why = match compiled_model_id(&m) {
+                        Some(id) => format!("made from model {id:016x}, this is {model_id:016x}"),
+                        None => format!("no `{COMPILED_MODEL_ID}` property: not written by `f2m compile`"),
+                    };
+                    let e = Self::load(onnx, shapes)?;
+                    return Ok((e, CompiledUse::Stale { path: compiled, why }));
+                }
+                Err(err) => {
+                    let e = Self::load(onnx, shapes)?;
+                    return Ok((e, CompiledUse::Stale { path: compiled, why: format!("{err:#}") }));
+                }
             }
-            let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
-            m.set_input_fact(0, f32::fact([1, 3, h, w]).into()).map_err(opt)?;
-            if let Some((t, c)) = shapes.epe {
-                m.set_input_fact(1, f32::fact([1, t, c]).into()).map_err(opt)?;
-            }
-            m.into_typed().map_err(opt)?
-        };
+        }
+        Ok((Self::load(onnx, shapes)?, CompiledUse::None))
+    }
+
+    fn from_typed(path: PathBuf, typed: TypedModel, shapes: Shapes, decluttered: bool) -> Result<Engine, EngineError> {
+        let (h, w) = (shapes.input_h, shapes.input_w);
         let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
         let outlets = typed.output_outlets().map_err(opt)?;
         // An optional output, found by name (never the first one, which is `params`).
@@ -220,7 +336,13 @@ impl Engine {
                 .filter(|&i| i > 0)
         };
         let (aux_output, error_output) = (named(JOINTS_AUX_OUTPUT), named(ERROR_OUTPUT));
-        let optimised = typed.into_optimized().map_err(opt)?;
+        let optimised = if decluttered {
+            let mut m = typed;
+            m.optimize().map_err(opt)?;
+            m
+        } else {
+            typed.into_optimized().map_err(opt)?
+        };
         let len_of = |i: usize| -> Result<usize, EngineError> {
             Ok(optimised.output_fact(i).map_err(opt)?.shape.as_concrete().map(|d| d.iter().product()).unwrap_or(0))
         };
@@ -397,19 +519,6 @@ impl Engine {
         }
         Ok(())
     }
-
-    /// Write the optimised graph as a tract NNEF archive (`.nnef.tgz`), which
-    /// [`Engine::load`] reads back faster than ONNX.
-    pub fn write_nnef(&self, out: impl AsRef<Path>) -> Result<(), EngineError> {
-        let out = out.as_ref();
-        let err = |e: TractError| EngineError::Load { path: out.to_path_buf(), source: e };
-        let file = std::fs::File::create(out).map_err(|e| err(e.into()))?;
-        let gz = flate2_writer(file);
-        let nnef = tract_nnef::nnef().with_onnx();
-        let w = nnef.write_to_tar(self.plan.model(), gz).map_err(err)?;
-        w.finish().map_err(|e| err(e.into()))?;
-        Ok(())
-    }
 }
 
 /// Output `i` (named `name` in messages) as a contiguous f32 slice.
@@ -423,9 +532,6 @@ fn output_slice<'a>(outputs: &'a TVec<TValue>, i: usize, name: &str) -> Result<&
         .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`{name}` is not contiguous")))
 }
 
-fn flate2_writer(file: std::fs::File) -> flate2::write::GzEncoder<std::fs::File> {
-    flate2::write::GzEncoder::new(file, flate2::Compression::default())
-}
 
 #[cfg(test)]
 mod tests {

@@ -477,6 +477,10 @@ pub struct PipelineBuilder {
     pub calibration_name: String,
     pub decoder: JointDecoder,
     pub tables: TableSource,
+    /// Load the graph's compiled form (`<model>.nnef.tar`, `f2m compile`) when it is there
+    /// and was made from this very model (its model id); else, or when `false`, the ONNX
+    /// graph. Outputs are the same either way (`f2m compile` checks them).
+    pub use_compiled: bool,
 }
 
 /// What the builder did, for the caller to report.
@@ -487,6 +491,8 @@ pub struct BuildReport {
     pub model_id: u64,
     pub input_hw: (u32, u32),
     pub tables_from: String,
+    /// Whether the graph came from its compiled form (`f2m compile`) or from ONNX.
+    pub graph_from: crate::infer::CompiledUse,
     pub load_ms: f64,
 }
 
@@ -612,7 +618,11 @@ impl PipelineBuilder {
             input_w: meta.input_w as usize,
             epe: epe.as_ref().map(|_| (tokens, dim)),
         };
-        let mut engine = Engine::load(&self.model, shapes)?;
+        let (mut engine, graph_from) = if self.use_compiled {
+            Engine::load_compiled(&self.model, shapes, meta.model_id)?
+        } else {
+            (Engine::load(&self.model, shapes)?, crate::infer::CompiledUse::None)
+        };
         if engine.n_params() != meta.output.len() {
             return Err(setup(
                 &self.model,
@@ -632,6 +642,7 @@ impl PipelineBuilder {
             model_id: meta.model_id,
             input_hw: (meta.input_h, meta.input_w),
             tables_from,
+            graph_from,
             load_ms: t0.elapsed().as_secs_f64() * 1e3,
         };
         Ok((Pipeline::new(engine, remapper, self.decoder, self.calibration), report))

@@ -139,6 +139,7 @@ pub mod pipeline {
             calibration_name: calib_path.display().to_string(),
             decoder: open_body_decoder(),
             tables: TableSource::Build,
+            use_compiled: false,
         };
         (builder, FrameLayout { pixel_format: PixelFormat::Yuyv, width_px: w, height_px: h, stride_bytes: 2 * w })
     }
@@ -160,6 +161,7 @@ pub mod pipeline {
             calibration_name: name,
             decoder: open_body_decoder(),
             tables: TableSource::Build,
+            use_compiled: false,
         };
         (reader, builder, layout)
     }

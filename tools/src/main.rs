@@ -36,6 +36,8 @@ enum Cmd {
     Recording(cmd::recording::Args),
     /// Build the remap and EPE tables for a calibration and a model.
     Tables(cmd::tables::Args),
+    /// Compile ONNX graphs for the device (shapes pinned, decluttered, NNEF beside each): half the cold start.
+    Compile(cmd::compile::Args),
     /// Remap a fisheye image to the model's equirect view (PNG).
     Equirect(cmd::equirect::Args),
     /// Run a recording through the device pipeline: poses, overlays, latency, accuracy.
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Cmd::Camera(a) => cmd::camera::run(a),
         Cmd::Recording(a) => cmd::recording::run(a),
         Cmd::Tables(a) => cmd::tables::run(a),
+        Cmd::Compile(a) => cmd::compile::run(a),
         Cmd::Equirect(a) => cmd::equirect::run(a),
         Cmd::Replay(a) => cmd::replay::run(a),
         Cmd::Profile(a) => cmd::profile::run(a),

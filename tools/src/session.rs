@@ -47,6 +47,10 @@ pub struct PipelineArgs {
     /// Inference threads for one frame (tract's intra-op pool; 1: the calling thread).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
     pub threads: u16,
+    /// Load the ONNX graph even where its compiled form (`f2m compile`, `<model>.nnef.tar`)
+    /// is there.
+    #[arg(long)]
+    pub no_compiled: bool,
 }
 
 impl PipelineArgs {
@@ -143,8 +147,9 @@ pub fn build_pipeline(
     calib: Calibration,
     calib_name: &str,
     layout: FrameLayout,
-    threads: u16,
+    pipe: &PipelineArgs,
 ) -> Result<Built> {
+    let threads = pipe.threads;
     let decoder = load_decoder(body)?;
     // Read once: the tables' choice needs the model id, the builder the rest.
     let meta = ModelMeta::from_onnx(model).with_context(|| format!("building the pipeline for model {}", model.display()))?;
@@ -158,6 +163,7 @@ pub fn build_pipeline(
         calibration_name: calib_name.to_string(),
         decoder,
         tables,
+        use_compiled: !pipe.no_compiled,
     };
     let (mut pipeline, report) = builder
         .build_with_meta(layout, meta)
@@ -176,7 +182,7 @@ pub fn open_recording_pipeline(rec: &Path, pipe: &PipelineArgs, body: &Path) -> 
     let calib = recording_calibration(reader.calibration_toml(), rec)?;
     let layout = reader.read_meta(0).with_context(|| format!("{}: reading frame 0", rec.display()))?.layout;
     let name = format!("{} (stored calibration)", rec.display());
-    let built = build_pipeline(&pipe.model(), body, pipe.tables.as_deref(), calib, &name, layout, pipe.threads)?;
+    let built = build_pipeline(&pipe.model(), body, pipe.tables.as_deref(), calib, &name, layout, pipe)?;
     Ok((reader, built))
 }
 

@@ -6,6 +6,7 @@ pub mod receive;
 pub mod camera;
 pub mod recording;
 pub mod tables;
+pub mod compile;
 pub mod equirect;
 pub mod replay;
 pub mod profile;

@@ -95,20 +95,24 @@ pub fn run(a: Args) -> Result<()> {
         calib,
         &format!("{} (stored calibration)", a.recording.display()),
         layout,
-        a.pipe.threads,
+        &a.pipe,
     )?;
     let mut pipeline = built.pipeline;
     let report = built.report;
     println!(
-        "model {} ({}, id {:016x}, input {}x{}), tables: {}, ready in {:.0} ms",
+        "model {} ({}, id {:016x}, input {}x{}, graph: {}), tables: {}, ready in {:.0} ms",
         model.display(),
         report.meta_variant,
         report.model_id,
         report.input_hw.1,
         report.input_hw.0,
+        report.graph_from.describe(),
         report.tables_from,
         report.load_ms
     );
+    if let Some(w) = report.graph_from.warning() {
+        eprintln!("warning: {w}");
+    }
     if let Some(note) = a.pipe.model_note() {
         println!("  {note}");
     }
