@@ -10,10 +10,12 @@
 //! - `end_to_end`: from the moment the frame's bytes are in memory (after the recording
 //!   read, which stands in for the camera's dequeue) to after the packet is encoded.
 //!
-//! Histograms are HdrHistogram (1 us to 60 s, 3 significant digits), recorded with
+//! Histograms are HdrHistogram (1 us to 60 s, 3 significant digits). The stages are
+//! service times, recorded as measured; `end_to_end` is recorded with
 //! coordinated-omission correction at the recording's frame period (the median interval
 //! of its capture timestamps): a frame that took `k` periods also stands for the `k - 1`
-//! frames that would have queued behind it.
+//! frames that would have queued behind it. (While every frame fits in a period, as the
+//! edge model's do, the correction adds nothing.)
 //!
 //! Frames are run back to back, not paced. `dropped` is what a latest-frame scheduler
 //! (the daemon's) would have dropped had the frames arrived at the recorded period with
@@ -150,9 +152,12 @@ impl Run {
             false => (t_end - t0).as_secs_f64() * 1e6,
         };
         let v = [t.remap_us, t.infer_us, t.decode_us, emit_us as f32, e2e_us as f32];
-        for (h, &x) in self.hist.iter_mut().zip(v.iter()) {
+        let last = v.len() - 1;
+        for (k, (h, &x)) in self.hist.iter_mut().zip(v.iter()).enumerate() {
             let us = (x.max(1.0) as u64).min(60_000_000);
-            h.record_correct(us, period_us).with_context(|| format!("recording {us} us"))?;
+            // Stages: service times as measured; end to end: what a stream sees.
+            let r = if k == last { h.record_correct(us, period_us) } else { h.record(us) };
+            r.with_context(|| format!("recording {us} us"))?;
         }
         self.per_frame_us.push(v);
         self.busy_s += e2e_us * 1e-6;
