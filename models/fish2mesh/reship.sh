@@ -46,4 +46,4 @@ cargo build --workspace --release -q
 target/release/f2m compile models/edge/edge_f32.onnx
 target/release/f2m sign --key keys/dev-signing.secret models/edge/edge_f32.onnx models/edge/edge_int8.onnx \
     models/edge/edge_f32.nnef.tar models/edge/tables/remap.f2mt models/edge/tables/epe.f2mt
-echo "== done: now cargo test --workspace --release, then update models/edge/MODEL_CARD.md from $OUT"
+echo "== done: now cargo test --workspace --release --all-features, then update models/edge/MODEL_CARD.md from $OUT"

@@ -10,12 +10,12 @@
 //! - `end_to_end`: from the moment the frame's bytes are in memory (after the recording
 //!   read, which stands in for the camera's dequeue) to after the packet is encoded.
 //!
-//! Histograms are HdrHistogram (1 us to 60 s, 3 significant digits). The stages are
-//! service times, recorded as measured; `end_to_end` is recorded with
-//! coordinated-omission correction at the recording's frame period (the median interval
-//! of its capture timestamps): a frame that took `k` periods also stands for the `k - 1`
-//! frames that would have queued behind it. (While every frame fits in a period, as the
-//! edge model's do, the correction adds nothing.)
+//! Histograms are HdrHistogram (1 us to 60 s, 3 significant digits) of the times as
+//! measured, one sample per processed frame. No coordinated-omission correction: the
+//! daemon does not queue frames behind a slow one, it drops them (latest frame wins), so
+//! a slow frame costs the frames `dropped` counts below, not queueing latency. (An
+//! earlier version corrected every histogram at the frame period, which for a model
+//! slower than a frame filled the percentiles with frames that are never emitted.)
 //!
 //! Frames are run back to back, not paced. `dropped` is what a latest-frame scheduler
 //! (the daemon's) would have dropped had the frames arrived at the recorded period with
@@ -43,10 +43,14 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+#[cfg(feature = "v4l")]
 use f2m_runtime::capture::{CameraRequest, FrameSource, SourceEvent, V4lSource};
-use f2m_runtime::frame::{FrameLayout, PixelFormat};
-use f2m_runtime::lens::Calibration;
+use f2m_runtime::frame::FrameLayout;
+#[cfg(feature = "v4l")]
+use f2m_runtime::frame::PixelFormat;
+#[cfg(feature = "v4l")]
 use f2m_runtime::handoff::{self, FrameInfo};
+use f2m_runtime::lens::Calibration;
 use f2m_runtime::clock::monotonic_now_ns;
 use f2m_runtime::link::wire::{Message, Repr, MAX_PACKET_LEN};
 use f2m_runtime::pipeline::{Pipeline, Pose};
@@ -123,7 +127,6 @@ impl Run {
         payload: &[u8],
         seq: u32,
         ts_capture_ns: u64,
-        period_us: u64,
         record: bool,
         live: bool,
     ) -> Result<()> {
@@ -152,12 +155,9 @@ impl Run {
             false => (t_end - t0).as_secs_f64() * 1e6,
         };
         let v = [t.remap_us, t.infer_us, t.decode_us, emit_us as f32, e2e_us as f32];
-        let last = v.len() - 1;
-        for (k, (h, &x)) in self.hist.iter_mut().zip(v.iter()).enumerate() {
+        for (h, &x) in self.hist.iter_mut().zip(v.iter()) {
             let us = (x.max(1.0) as u64).min(60_000_000);
-            // Stages: service times as measured; end to end: what a stream sees.
-            let r = if k == last { h.record_correct(us, period_us) } else { h.record(us) };
-            r.with_context(|| format!("recording {us} us"))?;
+            h.record(us).with_context(|| format!("recording {us} us"))?;
         }
         self.per_frame_us.push(v);
         self.busy_s += e2e_us * 1e-6;
@@ -315,7 +315,7 @@ pub fn run(a: Args) -> Result<()> {
             // Alternate which pipeline goes first.
             let idx = if k % 2 == 0 { j } else { count - 1 - j };
             if let Some(r) = runs.get_mut(idx) {
-                r.step(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, period_us, record, false)?;
+                r.step(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, record, false)?;
             }
         }
     }
@@ -358,6 +358,12 @@ fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayo
 }
 
 /// Live: a capture thread feeds the latest-frame-wins handoff, the pipelines take from it.
+#[cfg(not(feature = "v4l"))]
+fn run_live(_: &Args, device: PathBuf) -> Result<()> {
+    bail!("v4l:{}: {}", device.display(), crate::cmd::NO_V4L2)
+}
+
+#[cfg(feature = "v4l")]
 fn run_live(a: &Args, device: PathBuf) -> Result<()> {
     let calib = f2m_runtime::lens::file::load(&a.calib).with_context(|| format!("loading {}", a.calib.display()))?;
     let pixel_format = PixelFormat::from_name(&a.format)
@@ -438,7 +444,7 @@ fn run_live(a: &Args, device: PathBuf) -> Result<()> {
         for j in 0..count {
             let idx = if k % 2 == 0 { j } else { count - 1 - j };
             if let Some(r) = runs.get_mut(idx) {
-                r.step(&layout, taken.bytes, info.seq, info.ts_capture_ns, period_us, record, true)?;
+                r.step(&layout, taken.bytes, info.seq, info.ts_capture_ns, record, true)?;
             }
         }
         k += 1;

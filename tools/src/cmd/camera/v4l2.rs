@@ -1,38 +1,13 @@
-//! `f2m camera`: look at a V4L2 camera and set its controls.
-//!
-//! ```text
-//! f2m camera /dev/video0 --list
-//! f2m camera /dev/video0 --set "Inject V4L2_BUF_FLAG_ERROR=1" --set brightness=140
-//! ```
-//!
-//! `--list` (the default when nothing is set) prints the driver, the current format and
-//! frame rate, every capture format with its frame sizes and intervals, and every control
-//! with its id, type, range, default and current value (menu items by index).
-//! `--set <name or id>=<value>` sets one control with `VIDIOC_S_CTRL`, in the order given;
-//! names match case-insensitively, ignoring everything but letters and digits
-//! (`inject-v4l2-buf-flag-error` is `Inject V4L2_BUF_FLAG_ERROR`); ids are decimal or
-//! `0x` hex; values are integers, `true`/`false`, or a menu item's name; buttons take
-//! `1`. Controls are enumerated with `VIDIOC_QUERYCTRL` (compound controls are not listed).
+//! The V4L2 side of `f2m camera` (the `v4l` feature).
 
 use std::os::raw::c_void;
-use std::path::PathBuf;
-
 use anyhow::{bail, Context, Result};
+
+use super::Args;
 use v4l::v4l2::vidioc;
 use v4l::v4l_sys::{v4l2_control, v4l2_querymenu, v4l2_queryctrl};
 use v4l::video::Capture;
 
-#[derive(clap::Args)]
-pub struct Args {
-    /// The camera's device node, e.g. /dev/video0.
-    device: PathBuf,
-    /// List formats, frame sizes, frame intervals and controls (the default without --set).
-    #[arg(long)]
-    list: bool,
-    /// Set a control: `<name or id>=<value>` (repeatable, applied in order; buttons: `=1`).
-    #[arg(long = "set", value_name = "CONTROL=VALUE")]
-    set: Vec<String>,
-}
 
 // videodev2.h
 const CTRL_FLAG_DISABLED: u32 = 0x0001;
