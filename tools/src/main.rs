@@ -11,7 +11,6 @@ use clap::{Parser, Subcommand};
 mod cmd;
 mod session;
 mod draw;
-mod synth;
 
 #[derive(Parser)]
 #[command(name = "f2m", version, about = "Fish2Mesh edge runtime: desktop tools")]

@@ -19,13 +19,13 @@ use f2m_runtime::smpl::{npz::Npz, BodyModel};
 use f2m_runtime::table::TableFile;
 
 use crate::draw;
-use crate::synth::appearance::Split;
-use crate::synth::camera::default_calibration_toml;
-use crate::synth::camera::OutFormat;
-use crate::synth::generator::{Config, Generator};
-use crate::synth::pose::Activity;
-use crate::synth::style::Style;
-use crate::synth::tensors::TensorWriter;
+use f2m_synth::appearance::Split;
+use f2m_synth::camera::default_calibration_toml;
+use f2m_synth::camera::OutFormat;
+use f2m_synth::generator::{Config, Generator};
+use f2m_synth::pose::Activity;
+use f2m_synth::style::Style;
+use f2m_synth::tensors::TensorWriter;
 
 /// Version of the generator's output for a given set of arguments; bumped whenever the
 /// same arguments would produce different bytes.
@@ -339,7 +339,7 @@ impl Sheet {
 /// in f64 as calibrated (`labels.npz` holds the same values as f32).
 fn lens_json(calib: &Calibration) -> anyhow::Result<serde_json::Value> {
     // Fails, naming the lens model, where labels.npz could not describe the lens.
-    crate::synth::tensors::lens_vector(&calib.lens)?;
+    f2m_synth::tensors::lens_vector(&calib.lens)?;
     let (fx, fy, cx, cy, k) = match &calib.lens {
         Lens::Equidistant(l) => (l.f_px, l.f_px, l.cx_px, l.cy_px, [0.0; 4]),
         Lens::KannalaBrandt(l) => (l.fx_px, l.fy_px, l.cx_px, l.cy_px, l.k),

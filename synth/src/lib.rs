@@ -1,4 +1,10 @@
-//! `f2m synth`: a synthetic egocentric fisheye renderer with exact ground truth.
+//! `f2m-synth`, the renderer behind `f2m synth`: a synthetic egocentric fisheye renderer
+//! with exact ground truth.
+//!
+//! It copies nothing from the runtime: the lens maths (`lens::FastLens` in f32 per
+//! vertex, `lens::Lens` in f64 for ground truth), rotations, SMPL constants and body
+//! model, the YUYV/GREY encoder (`frame::from_rgb8`), recordings and the remapper are
+//! `f2m_runtime`'s.
 //!
 //! Layers, bottom up:
 //! - [`rng`]: the portable PRNG and keyed stream derivation (determinism).

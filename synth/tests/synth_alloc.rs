@@ -1,22 +1,17 @@
 //! The renderer allocates nothing per frame: a counting global allocator watches
 //! `Generator::render` after the clip has started.
 
-#![allow(dead_code)]
-
-#[path = "../src/synth/mod.rs"]
-mod synth;
-
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use f2m_runtime::lens::file::parse_toml;
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
-use synth::appearance::Split;
-use synth::camera::{default_calibration_toml, OutFormat};
-use synth::camera::Blur;
-use synth::generator::{Config, Generator};
-use synth::style::Style;
+use f2m_synth::appearance::Split;
+use f2m_synth::camera::{default_calibration_toml, OutFormat};
+use f2m_synth::camera::Blur;
+use f2m_synth::generator::{Config, Generator};
+use f2m_synth::style::Style;
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);

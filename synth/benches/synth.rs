@@ -1,22 +1,17 @@
 //! Throughput of `f2m synth`'s renderer (one core): a whole frame (pose, forward
 //! kinematics, skinning, rasterising, ray casting the scene, sensor) and its parts.
 //!
-//! `cargo bench -p f2m-tools --bench synth` (needs `models/body/open_body.npz`).
-
-#![allow(dead_code)]
-
-#[path = "../src/synth/mod.rs"]
-mod synth;
+//! `cargo bench -p f2m-synth --bench synth` (needs `models/body/open_body.npz`).
 
 use std::path::PathBuf;
 
 use f2m_runtime::lens::file::parse_toml;
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
 use glam::{Mat3, Vec3};
-use synth::appearance::Split;
-use synth::camera::{default_calibration_toml, OutFormat};
-use synth::generator::{Config, Generator};
-use synth::style::Style;
+use f2m_synth::appearance::Split;
+use f2m_synth::camera::{default_calibration_toml, OutFormat};
+use f2m_synth::generator::{Config, Generator};
+use f2m_synth::style::Style;
 
 fn main() {
     divan::main();
