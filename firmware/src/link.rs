@@ -11,8 +11,10 @@
 use std::io::Write as _;
 use std::path::PathBuf;
 
-use f2m_runtime::link::osc::{OscLink, OscOptions, OscProtocol};
-use f2m_runtime::link::{BootId, FramedWriter, Message, Sealer, TrackingState, UdpLink};
+use f2m_runtime::link::osc::{OscLink, OscOpenError, OscOptions, OscProtocol, OscSendError};
+use f2m_runtime::link::{
+    BootId, FramedWriter, LinkError, Message, Sealer, TrackingState, UdpLink, UdpOpenError, UdpSendError,
+};
 
 use crate::config::Security;
 
@@ -129,6 +131,39 @@ impl<S: embedded_hal_nb::serial::Write<u8>> embedded_io::Write for NbSerial<S> {
     }
 }
 
+/// Why the link could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("link key: the OS random source failed: {0}")]
+    Random(f2m_runtime::link::secure::RandomError),
+    #[error("a link key cannot seal an OSC link")]
+    SealedOsc,
+    #[error(transparent)]
+    Osc(#[from] OscOpenError),
+    #[error(transparent)]
+    Udp(#[from] UdpOpenError),
+    #[error("{}: cannot open the serial port at {baud} baud: {source}", path.display())]
+    Serial { path: PathBuf, baud: u32, source: linux_embedded_hal::serialport::Error },
+    #[error("{}: cannot open the byte link: {source}", path.display())]
+    File { path: PathBuf, source: std::io::Error },
+}
+
+/// Why a message (or the final flush) did not get out. The daemon counts these; none is
+/// fatal while it runs.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    #[error(transparent)]
+    Udp(#[from] UdpSendError),
+    #[error("{0:?}")]
+    File(LinkError<IoError>),
+    #[error("{0:?}")]
+    Uart(LinkError<NbError>),
+    #[error(transparent)]
+    Osc(#[from] OscSendError),
+    #[error("{0}")]
+    Sync(std::io::Error),
+}
+
 pub enum Link {
     Udp(UdpLink),
     File(FramedWriter<StdWrite<std::fs::File>>),
@@ -144,26 +179,26 @@ fn is_tty(path: &std::path::Path) -> bool {
 }
 
 impl Link {
-    pub fn open(spec: &LinkSpec, osc: OscOptions, security: &Security) -> Result<Link, String> {
+    pub fn open(spec: &LinkSpec, osc: OscOptions, security: &Security) -> Result<Link, OpenError> {
         // A fresh boot id per start: the nonce of every sealed packet is boot id + counter.
         let sealer = match security {
             Security::Sealed { key, .. } => Some(Sealer::new(
                 key,
-                BootId::generate().map_err(|e| format!("link key: the OS random source failed: {e}"))?,
+                BootId::generate().map_err(OpenError::Random)?,
             )),
             Security::Plaintext => None,
         };
         Self::open_sealed(spec, osc, sealer)
     }
 
-    fn open_sealed(spec: &LinkSpec, osc: OscOptions, sealer: Option<Sealer>) -> Result<Link, String> {
+    fn open_sealed(spec: &LinkSpec, osc: OscOptions, sealer: Option<Sealer>) -> Result<Link, OpenError> {
         if sealer.is_some() && matches!(spec, LinkSpec::Osc { .. }) {
-            return Err("a link key cannot seal an OSC link".into());
+            return Err(OpenError::SealedOsc);
         }
         match spec {
             LinkSpec::Osc { protocol, peer } => OscLink::connect(*protocol, peer, osc)
                 .map(|link| Link::Osc { link, origin_ns: f2m_runtime::clock::monotonic_now_ns() })
-                .map_err(|e| e.to_string()),
+                .map_err(OpenError::from),
             LinkSpec::Udp { peer } => UdpLink::connect(peer)
                 .map(|u| {
                     Link::Udp(match sealer {
@@ -171,10 +206,10 @@ impl Link {
                         None => u,
                     })
                 })
-                .map_err(|e| e.to_string()),
+                .map_err(OpenError::from),
             LinkSpec::Serial { path, baud } if is_tty(path) => {
                 let s = linux_embedded_hal::Serial::open(path.display().to_string(), *baud)
-                    .map_err(|e| format!("{}: cannot open the serial port at {baud} baud: {e}", path.display()))?;
+                    .map_err(|source| OpenError::Serial { path: path.clone(), baud: *baud, source })?;
                 let w = FramedWriter::new(NbSerial(s));
                 Ok(Link::Uart(match sealer {
                     Some(k) => w.with_sealer(k),
@@ -186,7 +221,7 @@ impl Link {
                     .create(true)
                     .append(true)
                     .open(path)
-                    .map_err(|e| format!("{}: cannot open the byte link: {e}", path.display()))?;
+                    .map_err(|source| OpenError::File { path: path.clone(), source })?;
                 let w = FramedWriter::new(StdWrite(f));
                 Ok(Link::File(match sealer {
                     Some(k) => w.with_sealer(k),
@@ -198,11 +233,11 @@ impl Link {
 
     /// Send one message stamped `ts_emit_ns`. Errors are returned for the caller to
     /// count; a dropped datagram is not fatal.
-    pub fn send(&mut self, ts_emit_ns: u64, m: &Message) -> Result<u32, String> {
+    pub fn send(&mut self, ts_emit_ns: u64, m: &Message) -> Result<u32, SendError> {
         match self {
-            Link::Udp(u) => u.send(ts_emit_ns, m).map_err(|e| e.to_string()),
-            Link::File(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
-            Link::Uart(w) => w.send(ts_emit_ns, m).map_err(|e| format!("{e:?}")),
+            Link::Udp(u) => Ok(u.send(ts_emit_ns, m)?),
+            Link::File(w) => w.send(ts_emit_ns, m).map_err(SendError::File),
+            Link::Uart(w) => w.send(ts_emit_ns, m).map_err(SendError::Uart),
             Link::Osc { link, origin_ns } => {
                 let time_s = ts_emit_ns.saturating_sub(*origin_ns) as f32 * 1e-9;
                 let sent = match m {
@@ -211,20 +246,20 @@ impl Link {
                     // Avatar apps have no liveness message of their own.
                     Message::Heartbeat(_) => Ok(0),
                 };
-                sent.map(|n| n as u32).map_err(|e| e.to_string())
+                Ok(sent.map(|n| n as u32)?)
             }
         }
     }
 
     /// Push everything handed to the link out (on shutdown).
-    pub fn flush(&mut self) -> Result<(), String> {
+    pub fn flush(&mut self) -> Result<(), SendError> {
         match self {
             Link::Udp(_) | Link::Osc { .. } => Ok(()),
             Link::File(w) => {
-                w.flush().map_err(|e| format!("{e:?}"))?;
-                w.inner_mut().0.sync_all().map_err(|e| e.to_string())
+                w.flush().map_err(SendError::File)?;
+                w.inner_mut().0.sync_all().map_err(SendError::Sync)
             }
-            Link::Uart(w) => w.flush().map_err(|e| format!("{e:?}")),
+            Link::Uart(w) => w.flush().map_err(SendError::Uart),
         }
     }
 }

@@ -242,9 +242,7 @@ fn run() -> Result<()> {
 
     // The link first: from here on the receiver hears heartbeats and a status saying what
     // the daemon is waiting for or why it stopped (PROTOCOL.md, "Heartbeat").
-    let mut link = Link::open(&cfg.link, cfg.osc, &cfg.security)
-        .map_err(anyhow::Error::msg)
-        .context("opening the link")?;
+    let mut link = Link::open(&cfg.link, cfg.osc, &cfg.security).context("opening the link")?;
     match &cfg.security {
         config::Security::Sealed { key, path } => {
             eprintln!("fish2meshd: link sealed with key id {} from {}", key.id, path.display())
@@ -330,12 +328,14 @@ fn run() -> Result<()> {
     }) {
         Ok(built) => built,
         Err(e) => {
-            let text = e.to_string();
-            let tables = text.contains("(built in)") || text.contains("table");
-            let hint = match text.contains("(built in)") {
-                true => "; the tables linked into this binary are for another lens or model: pass \
+            use f2m_runtime::pipeline::Origin;
+            // By the error's variant: which artefact refused, and whether it is built in.
+            let refused = e.artefact().filter(|(artefact, _)| artefact.is_table());
+            let tables = refused.is_some();
+            let hint = match refused {
+                Some((_, Origin::BuiltIn)) => "; the tables linked into this binary are for another lens or model: pass \
                          --tables <dir> (made by `f2m tables`), --tables build, or rebuild with FISH2MESHD_TABLES=<dir>",
-                false => "",
+                _ => "",
             };
             // PROTOCOL.md status codes: 1000 model failed to load, 1002 a table refused.
             early.finish(&mut link, TrackingState::Error, if tables { 1002 } else { 1000 });
@@ -565,7 +565,7 @@ fn run() -> Result<()> {
     if link.send(monotonic_now_ns(), &final_status).is_err() {
         send_failed += 1;
     }
-    link.flush().map_err(anyhow::Error::msg).context("flushing the link")?;
+    link.flush().context("flushing the link")?;
     latencies_us.sort_unstable();
     let pct = |q: f64| latencies_us.get(((latencies_us.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0);
     eprintln!(
@@ -614,7 +614,7 @@ fn open_led(spec: &str) -> Result<linux_embedded_hal::CdevPin> {
 /// What the send loop gets next: a frame's result, nothing yet, or the end.
 enum Next {
     /// A frame's info and its pose or error, in the order the frames were taken.
-    Frame(FrameInfo, Result<f2m_runtime::link::LinkPose, String>),
+    Frame(FrameInfo, Result<f2m_runtime::link::LinkPose, f2m_runtime::pipeline::PipelineError>),
     Idle,
     Closed,
 }
@@ -634,11 +634,11 @@ enum Frames {
     Workers {
         /// The handoff's consumer and how many frames were taken from it.
         consumer: Arc<std::sync::Mutex<(handoff::Consumer, u64)>>,
-        results: std::sync::mpsc::Receiver<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, String>)>,
+        results: std::sync::mpsc::Receiver<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, f2m_runtime::pipeline::PipelineError>)>,
         threads: Vec<std::thread::JoinHandle<()>>,
         /// Results that came before an earlier-taken frame's (at most one per worker;
         /// capacity reserved at start), and the order of the next one to hand out.
-        pending: Vec<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, String>)>,
+        pending: Vec<(FrameInfo, u64, Result<f2m_runtime::link::LinkPose, f2m_runtime::pipeline::PipelineError>)>,
         next_order: u64,
     },
 }
@@ -688,7 +688,7 @@ impl Frames {
                         if let Some(ms) = slow_ms {
                             std::thread::sleep(Duration::from_millis(ms));
                         }
-                        let out = res.map(|()| p.link_packet(&pose)).map_err(|e| e.to_string());
+                        let out = res.map(|()| p.link_packet(&pose));
                         if tx.send((info, order, out)).is_err() {
                             break;
                         }
@@ -713,7 +713,7 @@ impl Frames {
                 if let Some(ms) = *slow_ms {
                     std::thread::sleep(Duration::from_millis(ms));
                 }
-                Next::Frame(info, res.map(|()| pipeline.link_packet(pose)).map_err(|e| e.to_string()))
+                Next::Frame(info, res.map(|()| pipeline.link_packet(pose)))
             }
             // Handed out in the order the frames were taken: a worker that finishes first
             // waits here for the one that took the earlier frame (every taken frame gives

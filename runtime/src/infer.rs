@@ -135,6 +135,14 @@ pub enum EngineError {
     EpeMissing,
     #[error("inference failed: {0:#}")]
     Run(TractError),
+    #[error("inference failed: starting {threads} inference threads: {source}")]
+    Pool { threads: usize, source: rayon::ThreadPoolBuildError },
+    #[error("inference failed: {what}")]
+    Tensor { what: &'static str },
+    #[error("inference failed: the graph returned no `{name}` output")]
+    NoOutput { name: &'static str },
+    #[error("inference failed: `{name}` is {problem}")]
+    BadOutput { name: &'static str, problem: &'static str },
     #[error("the image tensor is still shared with tract after the previous run")]
     ImageShared,
 }
@@ -270,7 +278,7 @@ impl Engine {
                 .num_threads(n)
                 .thread_name(|i| format!("f2m-tract-{i}"))
                 .build()
-                .map_err(|e| EngineError::Run(anyhow::anyhow!("starting {n} inference threads: {e}")))?;
+                .map_err(|source| EngineError::Pool { threads: n, source })?;
             Executor::MultiThread(Arc::new(pool))
         };
         self.threads = n;
@@ -345,7 +353,7 @@ impl Engine {
         let t = Arc::get_mut(&mut self.image).ok_or(EngineError::ImageShared)?;
         let view = t.to_plain_array_view_mut::<f32>().map_err(EngineError::Run)?;
         view.into_slice()
-            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the image tensor is not contiguous")))
+            .ok_or(EngineError::Tensor { what: "the image tensor is not contiguous" })
     }
 
     /// One inference on the current image; `params` (exactly [`Engine::n_params`] long)
@@ -369,11 +377,11 @@ impl Engine {
         .map_err(EngineError::Run)?;
         let out = outputs
             .first()
-            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no output")))?;
+            .ok_or(EngineError::Tensor { what: "the graph returned no output" })?;
         let arr = out.to_plain_array_view::<f32>().map_err(EngineError::Run)?;
         let view = arr
             .as_slice()
-            .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the output is not contiguous")))?;
+            .ok_or(EngineError::Tensor { what: "the output is not contiguous" })?;
         if view.len() != params.len() {
             return Err(EngineError::OutputLen {
                 path: self.path.clone(),
@@ -393,7 +401,7 @@ impl Engine {
             let view = output_slice(&outputs, i, ERROR_OUTPUT)?;
             self.error_mm = *view
                 .first()
-                .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`{ERROR_OUTPUT}` is empty")))?;
+                .ok_or(EngineError::BadOutput { name: ERROR_OUTPUT, problem: "empty" })?;
         }
         Ok(())
     }
@@ -413,14 +421,14 @@ impl Engine {
 }
 
 /// Output `i` (named `name` in messages) as a contiguous f32 slice.
-fn output_slice<'a>(outputs: &'a TVec<TValue>, i: usize, name: &str) -> Result<&'a [f32], EngineError> {
+fn output_slice<'a>(outputs: &'a TVec<TValue>, i: usize, name: &'static str) -> Result<&'a [f32], EngineError> {
     let t = outputs
         .get(i)
-        .ok_or_else(|| EngineError::Run(anyhow::anyhow!("the graph returned no `{name}` output")))?;
+        .ok_or(EngineError::NoOutput { name })?;
     t.to_plain_array_view::<f32>()
         .map_err(EngineError::Run)?
         .to_slice()
-        .ok_or_else(|| EngineError::Run(anyhow::anyhow!("`{name}` is not contiguous")))
+        .ok_or(EngineError::BadOutput { name, problem: "not contiguous" })
 }
 
 fn flate2_writer(file: std::fs::File) -> flate2::write::GzEncoder<std::fs::File> {

@@ -165,6 +165,10 @@ fn hex_digit(c: u8) -> Option<u8> {
     }
 }
 
+/// The OS random source's error ([`BootId::generate`], [`LinkKey::generate`]).
+#[cfg(feature = "std")]
+pub type RandomError = getrandom::Error;
+
 /// A sender's boot id: its start time (Unix ns) and 8 random bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BootId(pub [u8; 16]);
@@ -178,7 +182,7 @@ impl BootId {
     }
     /// A fresh id from the system clock and the OS random source.
     #[cfg(feature = "std")]
-    pub fn generate() -> Result<BootId, getrandom::Error> {
+    pub fn generate() -> Result<BootId, RandomError> {
         let mut random = [0u8; 8];
         getrandom::fill(&mut random)?;
         let now = std::time::SystemTime::now()

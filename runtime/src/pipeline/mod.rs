@@ -25,13 +25,16 @@ use glam::{Affine3A, Mat3, Vec2, Vec3};
 
 use crate::epe::{EpeIndex, EpeSpec};
 use crate::frame::FrameLayout;
-use crate::infer::{Engine, EngineError, Shapes, MAX_PARAMS};
+use crate::infer::{Engine, Shapes, MAX_PARAMS};
 use crate::lens::Calibration;
 use crate::model::meta::{EpeKind, ModelMeta, OutputForm};
 use crate::remap::{RemapEntry, RemapTable, Remapper};
 use crate::smpl::rotation::{mat3_to_axis_angle, nearest_rotation, rot6d_to_mat3};
 use crate::smpl::{JointDecoder, NUM_BETAS, NUM_JOINTS};
 use crate::table::{Table, TableFile, TableKind};
+
+mod error;
+pub use error::{Artefact, Origin, OutputError, PipelineError, SetupError};
 
 /// Remap entries owned by the pipeline: copied from a table file at start, built for a
 /// calibration, or borrowed from flash (`include_bytes!`).
@@ -179,17 +182,6 @@ impl Pose {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    #[error(transparent)]
-    Engine(#[from] EngineError),
-    #[error("frame {seq}: {source}")]
-    Frame { seq: u32, source: crate::remap::RemapFrameError },
-    #[error("frame {seq}: the model output is not a valid pose: {what}")]
-    Output { seq: u32, what: String },
-    #[error("{path}: {what}")]
-    Setup { path: PathBuf, what: String },
-}
 
 pub struct Pipeline {
     engine: Engine,
@@ -356,19 +348,19 @@ impl Pipeline {
         for (j, r) in out.rotations.iter_mut().enumerate() {
             let mut six = [0.0f32; 6];
             six.copy_from_slice(&p[6 * j..6 * j + 6]);
-            *r = rot6d_to_mat3(&six).map_err(|e| PipelineError::Output {
+            *r = rot6d_to_mat3(&six).map_err(|source| PipelineError::Output {
                 seq,
-                what: format!("joint {j} rotation: {e}"),
+                source: OutputError::Rotation { joint: j, source },
             })?;
         }
         out.betas.copy_from_slice(&p[144..154]);
         out.cam_t_m = Vec3::new(p[154], p[155], p[156]);
         if !out.cam_t_m.is_finite() || out.betas.iter().any(|b| !b.is_finite()) {
-            return Err(PipelineError::Output { seq, what: "non-finite betas or cam_t_m".into() });
+            return Err(PipelineError::Output { seq, source: OutputError::NonFiniteParams });
         }
         self.decoder
             .decode_joints_and_frames(&out.betas, &out.rotations, &mut self.joints_body_m, &mut self.frames)
-            .map_err(|e| PipelineError::Output { seq, what: e.to_string() })?;
+            .map_err(|e| PipelineError::Output { seq, source: e.into() })?;
         let (w, h) = (self.calib.width_px as f32, self.calib.height_px as f32);
         let mut in_view = 0u32;
         let mut mask = 0u32;
@@ -414,9 +406,9 @@ impl Pipeline {
             m.copy_from_slice(&p[9 * j..9 * j + 9]);
             // Row-major values; glam takes columns.
             let raw = Mat3::from_cols_array(&m).transpose();
-            *r = nearest_rotation(raw).map_err(|e| PipelineError::Output {
+            *r = nearest_rotation(raw).map_err(|source| PipelineError::Output {
                 seq,
-                what: format!("joint {j} raw rotation matrix: {e}"),
+                source: OutputError::RawRotation { joint: j, source },
             })?;
             let d = raw - *r;
             let f = (d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared()).sqrt();
@@ -424,14 +416,14 @@ impl Pipeline {
         }
         out.betas.copy_from_slice(&p[216..226]);
         if out.betas.iter().any(|b| !b.is_finite()) {
-            return Err(PipelineError::Output { seq, what: "non-finite betas".into() });
+            return Err(PipelineError::Output { seq, source: OutputError::NonFiniteBetas });
         }
         out.raw_rot_dev = dev;
         out.root_relative = true;
         out.cam_t_m = Vec3::ZERO;
         self.decoder
             .decode_joints_and_frames(&out.betas, &out.rotations, &mut self.joints_body_m, &mut self.frames)
-            .map_err(|e| PipelineError::Output { seq, what: e.to_string() })?;
+            .map_err(|e| PipelineError::Output { seq, source: e.into() })?;
         let root = self.joints_body_m[0];
         for j in 0..NUM_JOINTS {
             let rel = self.joints_body_m[j] - root;
@@ -488,9 +480,10 @@ pub struct BuildReport {
     pub load_ms: f64,
 }
 
-/// Check a remap and an EPE table against the calibration and the model; the EPE comes
-/// back as the tensor the engine takes.
+/// Check a remap and an EPE table (from `origin`) against the calibration and the model;
+/// the EPE comes back as the tensor the engine takes.
 fn checked_tables<'a>(
+    origin: Origin,
     remap: (&Path, Table<'a>),
     epe: Option<(&Path, Table<'a>)>,
     meta: &ModelMeta,
@@ -498,24 +491,20 @@ fn checked_tables<'a>(
     tokens: usize,
     dim: usize,
 ) -> Result<(&'a [RemapEntry], Option<&'a [f32]>), PipelineError> {
-    let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
     let (rp, rt) = remap;
-    check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(|e| setup(rp, e))?;
-    let entries = rt.as_remap_entries().map_err(|e| setup(rp, e.to_string()))?;
+    let remap_err = |e: SetupError| PipelineError::setup(Artefact::RemapTable, origin, rp, e);
+    check_table(&rt, TableKind::REMAP, fingerprint, meta.model_id).map_err(remap_err)?;
+    let entries = rt.as_remap_entries().map_err(|e| remap_err(e.into()))?;
     let epe = match (meta.epe, epe) {
         (EpeKind::None | EpeKind::Image, _) => None,
-        (_, None) => {
-            return Err(setup(
-                rp,
-                format!("epe table: the model ({:?} EPE) needs one next to the remap table, none given", meta.epe),
-            ))
-        }
+        (_, None) => return Err(PipelineError::setup(Artefact::EpeTable, origin, rp, SetupError::NoEpeTable { epe: meta.epe })),
         (_, Some((ep, et))) => {
+            let epe_err = |e: SetupError| PipelineError::setup(Artefact::EpeTable, origin, ep, e);
             if et.kind() != TableKind::EPE {
-                return Err(setup(ep, format!("kind: expected {}, found {}", TableKind::EPE, et.kind())));
+                return Err(epe_err(SetupError::Kind { expected: TableKind::EPE, found: et.kind() }));
             }
-            et.expect_model(meta.model_id).map_err(|e| setup(ep, e.to_string()))?;
-            Some(crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| setup(ep, e.to_string()))?)
+            et.expect_model(meta.model_id).map_err(|e| epe_err(e.into()))?;
+            Some(crate::epe::tensor_from_table(&et, tokens, dim).map_err(|e| epe_err(e.into()))?)
         }
     };
     Ok((entries, epe))
@@ -525,7 +514,7 @@ impl PipelineBuilder {
     pub fn build(self, layout: FrameLayout) -> Result<(Pipeline, BuildReport), PipelineError> {
         let t0 = Instant::now();
         let meta = ModelMeta::from_onnx(&self.model)
-            .map_err(|e| PipelineError::Setup { path: self.model.clone(), what: e.to_string() })?;
+            .map_err(|e| PipelineError::setup(Artefact::Model, Origin::File, &self.model, e))?;
         self.build_inner(layout, meta, t0)
     }
 
@@ -542,23 +531,32 @@ impl PipelineBuilder {
         meta: ModelMeta,
         t0: Instant,
     ) -> Result<(Pipeline, BuildReport), PipelineError> {
-        let setup = |path: &Path, what: String| PipelineError::Setup { path: path.to_path_buf(), what };
         let spec = meta.equirect_spec();
         let epe_spec = EpeSpec { equirect: spec, patch_px: meta.patch, bins: meta.epe_bins };
         let tokens = ((meta.input_h / meta.patch) * (meta.input_w / meta.patch)) as usize;
         let dim = meta.epe_dim as usize;
         let fingerprint = self.calibration.fingerprint();
 
+        let remap_origin = match &self.tables {
+            TableSource::Dir(_) => Origin::File,
+            TableSource::Static { .. } => Origin::BuiltIn,
+            TableSource::Build => Origin::BuiltAtStart,
+        };
         let (entries, epe, tables_from) = match &self.tables {
             TableSource::Dir(dir) => {
                 let rp = dir.join("remap.f2mt");
-                let rf = TableFile::open(&rp).map_err(|e| setup(&rp, e.to_string()))?;
+                let rf = TableFile::open(&rp)
+                    .map_err(|e| PipelineError::setup(Artefact::RemapTable, Origin::File, &rp, e))?;
                 let ep = dir.join("epe.f2mt");
                 let ef = match meta.has_epe_input() {
                     false => None,
-                    true => Some(TableFile::open(&ep).map_err(|e| setup(&ep, e.to_string()))?),
+                    true => Some(
+                        TableFile::open(&ep)
+                            .map_err(|e| PipelineError::setup(Artefact::EpeTable, Origin::File, &ep, e))?,
+                    ),
                 };
                 let (entries, epe) = checked_tables(
+                    Origin::File,
                     (&rp, rf.table()),
                     ef.as_ref().map(|f| (ep.as_path(), f.table())),
                     &meta,
@@ -571,25 +569,37 @@ impl PipelineBuilder {
             TableSource::Static { remap, epe, origin } => {
                 let rp = PathBuf::from(format!("{origin}/remap.f2mt (built in)"));
                 let ep = PathBuf::from(format!("{origin}/epe.f2mt (built in)"));
-                let rt = Table::parse(remap).map_err(|e| setup(&rp, e.to_string()))?;
+                let rt = Table::parse(remap)
+                    .map_err(|e| PipelineError::setup(Artefact::RemapTable, Origin::BuiltIn, &rp, e))?;
                 let et = match epe {
-                    Some(b) => Some(Table::parse(b).map_err(|e| setup(&ep, e.to_string()))?),
+                    Some(b) => Some(
+                        Table::parse(b).map_err(|e| PipelineError::setup(Artefact::EpeTable, Origin::BuiltIn, &ep, e))?,
+                    ),
                     None => None,
                 };
-                let (entries, epe) =
-                    checked_tables((&rp, rt), et.map(|t| (ep.as_path(), t)), &meta, fingerprint, tokens, dim)?;
+                let (entries, epe) = checked_tables(
+                    Origin::BuiltIn,
+                    (&rp, rt),
+                    et.map(|t| (ep.as_path(), t)),
+                    &meta,
+                    fingerprint,
+                    tokens,
+                    dim,
+                )?;
                 (RemapEntries::Static(entries), epe.map(<[f32]>::to_vec), format!("built in (from {origin})"))
             }
             TableSource::Build => {
-                let table = RemapTable::build(&self.calibration, &spec)
-                    .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+                let table = RemapTable::build(&self.calibration, &spec).map_err(|e| {
+                    PipelineError::setup(Artefact::RemapTable, Origin::BuiltAtStart, &self.calibration_name, e)
+                })?;
                 let entries = table.entries().to_vec();
                 let epe = match meta.epe {
                     EpeKind::None | EpeKind::Image => None,
                     EpeKind::Learned2d => Some(meta.epe_table.clone()),
                     EpeKind::Sphere => {
-                        let index = EpeIndex::build(&epe_spec).map_err(|e| setup(&self.model, e.to_string()))?;
-                        Some(index.gather(&meta.epe_table, dim).map_err(|e| setup(&self.model, e.to_string()))?)
+                        let epe_err = |e| PipelineError::setup(Artefact::EpeTable, Origin::BuiltAtStart, &self.model, e);
+                        let index = EpeIndex::build(&epe_spec).map_err(epe_err)?;
+                        Some(index.gather(&meta.epe_table, dim).map_err(epe_err)?)
                     }
                 };
                 (RemapEntries::Owned(entries), epe, "built at start".to_string())
@@ -602,9 +612,11 @@ impl PipelineBuilder {
             meta.input_h,
             entries,
         )
-        .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+        .map_err(|e| PipelineError::setup(Artefact::RemapTable, remap_origin, &self.calibration_name, e))?;
+        // The table is the calibration's: a frame layout it does not fit is the remap
+        // table's refusal.
         let remapper = Remapper::new(table, layout)
-            .map_err(|e| setup(Path::new(&self.calibration_name), e.to_string()))?;
+            .map_err(|e| PipelineError::setup(Artefact::RemapTable, remap_origin, &self.calibration_name, e))?;
         let shapes = Shapes {
             input_h: meta.input_h as usize,
             input_w: meta.input_w as usize,
@@ -612,14 +624,11 @@ impl PipelineBuilder {
         };
         let mut engine = Engine::load(&self.model, shapes)?;
         if engine.n_params() != meta.output.len() {
-            return Err(setup(
+            return Err(PipelineError::setup(
+                Artefact::Model,
+                Origin::File,
                 &self.model,
-                format!(
-                    "output `params` has {} values, but fish2mesh.output = {} says {}",
-                    engine.n_params(),
-                    meta.output.name(),
-                    meta.output.len()
-                ),
+                SetupError::ParamsLen { found: engine.n_params(), form: meta.output.name(), expected: meta.output.len() },
             ));
         }
         if let Some(e) = &epe {
@@ -635,14 +644,14 @@ impl PipelineBuilder {
     }
 }
 
-fn check_table(t: &Table<'_>, kind: TableKind, calibration: u64, model: u64) -> Result<(), String> {
+fn check_table(t: &Table<'_>, kind: TableKind, calibration: u64, model: u64) -> Result<(), SetupError> {
     if t.kind() != kind {
-        return Err(format!("kind: expected {}, found {}", kind, t.kind()));
+        return Err(SetupError::Kind { expected: kind, found: t.kind() });
     }
-    t.expect_calibration(calibration).map_err(|e| e.to_string())?;
+    t.expect_calibration(calibration)?;
     // Remap tables depend on the lens only; a model id of 0 means "any model".
     if t.header().model != 0 {
-        t.expect_model(model).map_err(|e| e.to_string())?;
+        t.expect_model(model)?;
     }
     Ok(())
 }
