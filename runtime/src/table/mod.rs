@@ -16,10 +16,19 @@
 //! - Zero-copy views need a little-endian target (aarch64, x86); on others they are an
 //!   error.
 //!
-//! Parsing and encoding into a caller buffer are `no_std`; [`TableFile`] and
-//! [`encode_vec`] need `std`.
+//! Parsing and encoding into a caller buffer are `no_std`; [`TableFile`] (`file.rs`, the
+//! mmap) and [`encode_vec`] need `std`; `include.rs` holds [`include_table!`]. FNV-1a, the
+//! hash of fingerprints and model ids, is `crate::hash` (re-exported here).
 
 pub use crate::hash::Fnv1a64;
+
+#[cfg(feature = "std")]
+mod file;
+mod include;
+
+#[cfg(feature = "std")]
+pub use file::{TableFile, TableFileError};
+pub use include::Aligned64;
 
 /// File magic, bytes `[0, 8)`.
 pub const MAGIC: [u8; 8] = *b"F2MTABLE";
@@ -699,82 +708,6 @@ pub fn f32_payload(v: &[f32]) -> Vec<u8> {
 #[cfg(feature = "std")]
 pub fn u16_payload(v: &[u16]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-/// Bytes aligned to 64, so that an `include_bytes!` table's payload can be viewed in
-/// place. Made by [`include_table!`].
-#[repr(C, align(64))]
-pub struct Aligned64<B: ?Sized>(pub B);
-
-/// `include_bytes!` a table with its start aligned to 64 bytes: `&'static [u8]` that
-/// [`Table::parse`] can view zero-copy.
-///
-/// ```ignore
-/// static REMAP: &[u8] = f2m_runtime::include_table!("../tables/remap.f2mt");
-/// ```
-#[macro_export]
-macro_rules! include_table {
-    ($path:expr) => {{
-        static ALIGNED: &$crate::table::Aligned64<[u8]> =
-            &$crate::table::Aligned64(*include_bytes!($path));
-        &ALIGNED.0
-    }};
-}
-
-/// A table file mapped read-only (std). The mapping is page-aligned, so the payload is
-/// 64-byte aligned; the table is checked once at open.
-#[cfg(feature = "std")]
-pub struct TableFile {
-    map: memmap2::Mmap,
-    header: TableHeader,
-}
-
-/// Why a table file cannot be used.
-#[cfg(feature = "std")]
-#[derive(Debug, thiserror::Error)]
-pub enum TableFileError {
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        file: String,
-        source: std::io::Error,
-    },
-    #[error("{file}: {source}")]
-    Table { file: String, source: TableError },
-}
-
-#[cfg(feature = "std")]
-impl TableFile {
-    pub fn open(path: impl AsRef<std::path::Path>) -> Result<TableFile, TableFileError> {
-        let path = path.as_ref();
-        let file = path.display().to_string();
-        let f = std::fs::File::open(path).map_err(|source| TableFileError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        // SAFETY: the mapping is read-only; the tools write tables by rename, and the
-        // device never modifies them while mapped (a file truncated underneath would
-        // fault, which is the documented risk of mmap).
-        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|source| TableFileError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        let header = *Table::parse(&map)
-            .map_err(|source| TableFileError::Table { file, source })?
-            .header();
-        Ok(TableFile { map, header })
-    }
-
-    pub fn header(&self) -> &TableHeader {
-        &self.header
-    }
-
-    /// The checked view (no re-validation).
-    pub fn table(&self) -> Table<'_> {
-        Table {
-            header: self.header,
-            payload: self.map.get(HEADER_LEN..).unwrap_or(&[]),
-        }
-    }
 }
 
 #[cfg(test)]

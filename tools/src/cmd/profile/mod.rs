@@ -54,6 +54,16 @@ use serde_json::{json, Value};
 
 use crate::session;
 
+mod drops;
+mod live;
+mod report;
+mod svg;
+
+pub use drops::simulate_stale_drops;
+use live::{run_live, LiveDrops};
+use report::{print_table, summarise, summary_json};
+use svg::plot_svg;
+
 #[derive(clap::Args)]
 pub struct Args {
     /// The recording (`.f2mrec`), or a live camera `v4l:/dev/videoN`.
@@ -160,94 +170,6 @@ impl Run {
     }
 }
 
-/// Frames a latest-frame scheduler drops when frame `i` arrives at `i * period` and the
-/// frame it takes needs `service_us[i]`.
-pub fn simulate_stale_drops(service_us: &[f64], period_us: f64) -> u32 {
-    let n = service_us.len();
-    let (mut free_at, mut next, mut dropped) = (0.0f64, 0usize, 0u32);
-    while next < n {
-        let start = free_at.max(next as f64 * period_us);
-        let arrived = if period_us > 0.0 { (start / period_us).floor() as usize } else { n - 1 };
-        let latest = arrived.clamp(next, n - 1);
-        dropped += (latest - next) as u32;
-        free_at = start + service_us.get(latest).copied().unwrap_or(0.0);
-        next = latest + 1;
-    }
-    dropped
-}
-
-struct Summary {
-    stages: Vec<[u64; 6]>,
-    fps: f64,
-    dropped_stale: u32,
-    /// Frames the camera driver lost (live only).
-    gaps: u32,
-    jitter_us: f64,
-    frames: usize,
-}
-
-fn summarise(r: &Run, wall_s: f64, period_us: f64) -> Summary {
-    let stages = r
-        .hist
-        .iter()
-        .map(|h| {
-            if h.is_empty() {
-                [0; 6]
-            } else {
-                [h.min(), h.value_at_quantile(0.5), h.value_at_quantile(0.9), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max()]
-            }
-        })
-        .collect();
-    let e2e: Vec<f64> = r.per_frame_us.iter().map(|v| f64::from(v[E2E])).collect();
-    let n = e2e.len();
-    let mean = e2e.iter().sum::<f64>() / n.max(1) as f64;
-    let var = e2e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n.max(1) as f64;
-    let fps = if wall_s > 0.0 { n as f64 / wall_s } else { 0.0 };
-    Summary { stages, fps, dropped_stale: simulate_stale_drops(&e2e, period_us), gaps: 0, jitter_us: var.sqrt(), frames: n }
-}
-
-fn print_table(label: &str, s: &Summary, corrupt: u32, failed: u32, live: bool) {
-    println!("{label}");
-    println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", "stage (us)", "min", "p50", "p90", "p99", "p99.9", "max");
-    for (name, v) in STAGES.iter().zip(&s.stages) {
-        println!("  {:<13} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", name, v[0], v[1], v[2], v[3], v[4], v[5]);
-    }
-    println!(
-        "  {} frames, {:.1} fps sustained, jitter {:.0} us, dropped {} ({} stale{}, {} corrupt, {} failed{})",
-        s.frames,
-        s.fps,
-        s.jitter_us,
-        s.dropped_stale + s.gaps + corrupt + failed,
-        s.dropped_stale,
-        if live { "" } else { " at the recorded rate" },
-        corrupt,
-        failed,
-        if live { format!(", {} lost by the driver", s.gaps) } else { String::new() }
-    );
-}
-
-fn summary_json(s: &Summary, corrupt: u32, failed: u32, period_us: u64) -> Value {
-    let mut stages = serde_json::Map::new();
-    for (name, v) in STAGES.iter().zip(&s.stages) {
-        stages.insert(
-            name.to_string(),
-            json!({"min_us": v[0], "p50_us": v[1], "p90_us": v[2], "p99_us": v[3], "p999_us": v[4], "max_us": v[5]}),
-        );
-    }
-    json!({
-        "stages": stages,
-        "fps": s.fps,
-        "dropped": s.dropped_stale + s.gaps + corrupt + failed,
-        "dropped_stale": s.dropped_stale,
-        "driver_gaps": s.gaps,
-        "corrupt": corrupt,
-        "failed": failed,
-        "jitter_us": s.jitter_us,
-        "frames": s.frames,
-        "frame_period_us": period_us,
-    })
-}
-
 /// Median interval of the capture timestamps, microseconds (33 333 when unknown).
 fn frame_period_us(reader: &mut Reader) -> u64 {
     let mut ts: Vec<u64> = (0..reader.frame_count()).filter_map(|i| reader.read_meta(i).ok()).map(|m| m.ts_capture_ns).collect();
@@ -347,120 +269,6 @@ fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayo
     Ok(runs)
 }
 
-/// Live: a capture thread feeds the latest-frame-wins handoff, the pipelines take from it.
-fn run_live(a: &Args, device: PathBuf) -> Result<()> {
-    let calib = f2m_runtime::lens::file::load(&a.calib).with_context(|| format!("loading {}", a.calib.display()))?;
-    let pixel_format = PixelFormat::from_name(&a.format)
-        .with_context(|| format!("--format `{}`: expected yuyv, grey, mjpeg or rgb24", a.format))?;
-    if a.fps == 0 {
-        bail!("--fps 0: expected a frame rate > 0");
-    }
-    let request = CameraRequest {
-        pixel_format,
-        width_px: calib.width_px,
-        height_px: calib.height_px,
-        fps: a.fps,
-        buffers: 4,
-        timeout: std::time::Duration::from_secs(1),
-    };
-    let mut source = V4lSource::open(device.clone(), request).map_err(anyhow::Error::msg)?;
-    let layout = source.layout();
-    let fps = if source.fps() > 0.0 { source.fps() } else { f64::from(a.fps) };
-    let period_us = (1e6 / fps).round() as u64;
-    let n = a.frames.unwrap_or(100) as usize;
-    if n == 0 {
-        bail!("--frames 0: nothing to measure");
-    }
-    let mut runs = build_runs(a, &calib, &a.calib.display().to_string(), layout, n)?;
-    println!("{}: {}; measuring {n} frames after {} warm-up", device.display(), source.describe(), a.warmup);
-
-    let (producer, mut consumer) = handoff::channel(handoff::capacity_for(&layout));
-    let capture = std::thread::Builder::new()
-        .name("capture".into())
-        .spawn(move || {
-            let mut lost = None;
-            loop {
-                let mut closed = false;
-                let ev = source.next_frame(&mut |f| {
-                    let info = FrameInfo { seq: f.seq, ts_capture_ns: f.ts_capture_ns, source_gap: f.gap };
-                    if let Err(handoff::PublishError::Closed) = producer.publish(info, f.bytes) {
-                        closed = true;
-                    }
-                });
-                match ev {
-                    _ if closed => break,
-                    SourceEvent::Frame | SourceEvent::Dropped => {}
-                    SourceEvent::End => break,
-                    SourceEvent::Lost(why) => {
-                        lost = Some(why);
-                        break;
-                    }
-                }
-            }
-            producer.close();
-            (source.stats(), lost)
-        })
-        .context("starting the capture thread")?;
-
-    let mut t_measure = None;
-    let mut stale_at_start = 0u64;
-    let total = a.warmup as usize + n;
-    let mut k = 0usize;
-    let mut timed_out = false;
-    while k < total {
-        if k == a.warmup as usize {
-            stale_at_start = consumer.stats().stale_dropped;
-        }
-        let taken = match consumer.take(std::time::Duration::from_secs(3)) {
-            Ok(Some(t)) => t,
-            Ok(None) => {
-                timed_out = true;
-                break;
-            }
-            Err(handoff::Closed) => break,
-        };
-        let record = k >= a.warmup as usize;
-        if record && t_measure.is_none() {
-            t_measure = Some(Instant::now());
-        }
-        let info = taken.info;
-        let count = runs.len();
-        for j in 0..count {
-            let idx = if k % 2 == 0 { j } else { count - 1 - j };
-            if let Some(r) = runs.get_mut(idx) {
-                r.step(&layout, taken.bytes, info.seq, info.ts_capture_ns, period_us, record, true)?;
-            }
-        }
-        k += 1;
-    }
-    let wall_s = t_measure.map_or(0.0, |t| t.elapsed().as_secs_f64());
-    let stale = consumer.stats().stale_dropped.saturating_sub(stale_at_start);
-    consumer.close();
-    let (stats, lost) = capture.join().map_err(|_| anyhow::anyhow!("the capture thread panicked"))?;
-    if let Some(why) = &lost {
-        eprintln!("{}: camera lost after {k} frames: {why}; reporting what was measured", device.display());
-    }
-    if timed_out {
-        eprintln!("{}: no frame for 3 s after {k} frames; reporting what was measured", device.display());
-    }
-    println!(
-        "{}: {} frames captured at {fps:.2} fps (driver), {} lost by the driver, {} corrupt buffers (whole run, warm-up included)",
-        device.display(),
-        stats.frames,
-        stats.gaps,
-        stats.corrupt
-    );
-    let drops = LiveDrops { stale: stale as u32, gaps: stats.gaps as u32 };
-    finish(a, &runs, wall_s, period_us, stats.corrupt as u32, Some(drops), &device.display().to_string())
-}
-
-/// Real drops of a live run: stale frames overwritten in the handoff, driver sequence gaps.
-#[derive(Clone, Copy)]
-struct LiveDrops {
-    stale: u32,
-    gaps: u32,
-}
-
 /// Tables, ratios, JSON and plot of the runs.
 fn finish(a: &Args, runs: &[Run], wall_s: f64, period_us: u64, corrupt: u32, live: Option<LiveDrops>, what: &str) -> Result<()> {
     let mut summaries = Vec::new();
@@ -521,93 +329,5 @@ fn ratio(num: u64, den: u64) -> f64 {
         f64::NAN
     } else {
         num as f64 / den as f64
-    }
-}
-
-const COLOURS: [&str; N_STAGES] = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#d62728"];
-
-/// A hand-written SVG: per run, a timeline (one line per stage, frame index against
-/// microseconds) and one histogram per stage (40 linear bins between min and max).
-fn plot_svg(runs: &[Run]) -> String {
-    let (w, tl_h, hist_h, pad) = (960.0f64, 260.0f64, 140.0f64, 50.0f64);
-    let block_h = tl_h + hist_h + 3.0 * pad;
-    let total_h = block_h * runs.len() as f64;
-    let mut s = String::new();
-    let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{total_h}" font-family="sans-serif" font-size="11">"#);
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    for (ri, r) in runs.iter().enumerate() {
-        let y0 = ri as f64 * block_h + pad;
-        let _ = writeln!(s, r#"<text x="{pad}" y="{}" font-size="13">{} : latency per frame (us)</text>"#, y0 - 15.0, xml(&r.label));
-        let n = r.per_frame_us.len();
-        let ymax = r.per_frame_us.iter().flat_map(|v| v.iter()).fold(1.0f32, |m, &x| m.max(x)) as f64;
-        let (x_l, x_r) = (pad, w - pad);
-        let _ = writeln!(s, r##"<rect x="{x_l}" y="{y0}" width="{}" height="{tl_h}" fill="none" stroke="#888"/>"##, x_r - x_l);
-        for t in 0..=4 {
-            let v = ymax * f64::from(t) / 4.0;
-            let y = y0 + tl_h - tl_h * f64::from(t) / 4.0;
-            let _ = writeln!(s, r##"<text x="{}" y="{}" text-anchor="end">{:.0}</text><line x1="{x_l}" x2="{x_r}" y1="{y}" y2="{y}" stroke="#eee"/>"##, x_l - 4.0, y + 4.0, v);
-        }
-        let _ = writeln!(s, r#"<text x="{x_r}" y="{}" text-anchor="end">frame (0..{})</text>"#, y0 + tl_h + 14.0, n.saturating_sub(1));
-        for (st, colour) in COLOURS.iter().enumerate() {
-            let mut pts = String::new();
-            for (i, v) in r.per_frame_us.iter().enumerate() {
-                let x = x_l + (x_r - x_l) * i as f64 / (n.max(2) - 1) as f64;
-                let y = y0 + tl_h - tl_h * f64::from(v[st]) / ymax;
-                let _ = write!(pts, "{x:.1},{y:.1} ");
-            }
-            let _ = writeln!(s, r#"<polyline points="{pts}" fill="none" stroke="{colour}" stroke-width="1.2"/>"#);
-            let _ = writeln!(s, r#"<text x="{}" y="{}" fill="{colour}">{}</text>"#, x_l + 10.0 + 120.0 * st as f64, y0 + 14.0, STAGES[st]);
-        }
-        // Histograms.
-        let hy = y0 + tl_h + 2.0 * pad;
-        let hw = (w - 2.0 * pad) / N_STAGES as f64;
-        for (st, colour) in COLOURS.iter().enumerate() {
-            let vals: Vec<f64> = r.per_frame_us.iter().map(|v| f64::from(v[st])).collect();
-            let lo = vals.iter().cloned().fold(f64::INFINITY, f64::min);
-            let hi = vals.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            let hx = pad + hw * st as f64;
-            let _ = writeln!(s, r#"<text x="{hx}" y="{}">{} (us)</text>"#, hy - 6.0, STAGES[st]);
-            let _ = writeln!(s, r##"<rect x="{hx}" y="{hy}" width="{}" height="{hist_h}" fill="none" stroke="#888"/>"##, hw - 10.0);
-            if vals.is_empty() || !lo.is_finite() {
-                continue;
-            }
-            const BINS: usize = 40;
-            let mut bins = [0u32; BINS];
-            let span = (hi - lo).max(1e-9);
-            for v in &vals {
-                let b = (((v - lo) / span) * BINS as f64).floor() as usize;
-                if let Some(c) = bins.get_mut(b.min(BINS - 1)) {
-                    *c += 1;
-                }
-            }
-            let top = bins.iter().copied().max().unwrap_or(1).max(1) as f64;
-            let bw = (hw - 10.0) / BINS as f64;
-            for (b, &c) in bins.iter().enumerate() {
-                let bh = hist_h * f64::from(c) / top;
-                let _ = writeln!(s, r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="{colour}"/>"#, hx + bw * b as f64, hy + hist_h - bh, bw.max(0.5), bh);
-            }
-            let _ = writeln!(s, r#"<text x="{hx}" y="{}">{lo:.0}</text><text x="{}" y="{}" text-anchor="end">{hi:.0}</text>"#, hy + hist_h + 12.0, hx + hw - 10.0, hy + hist_h + 12.0);
-        }
-    }
-    s.push_str("</svg>\n");
-    s
-}
-
-fn xml(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-#[cfg(test)]
-mod tests {
-    use super::simulate_stale_drops;
-
-    #[test]
-    fn stale_drops_follow_the_latest_frame_schedule() {
-        // Fast enough: nothing dropped.
-        assert_eq!(simulate_stale_drops(&[10.0; 8], 33.0), 0);
-        // Frame 0 takes 2.5 periods: frames 1 and 2 arrive meanwhile, 1 is superseded by 2.
-        assert_eq!(simulate_stale_drops(&[82.5, 10.0, 10.0, 10.0], 33.0), 1);
-        // Every frame takes 3.5 periods: starts at frames 0, 3, 6, 8; 1, 2, 4, 5, 7 go.
-        assert_eq!(simulate_stale_drops(&[115.0; 9], 33.0), 5);
     }
 }
