@@ -50,17 +50,23 @@ fn mad_inside(a: &[u8], b: &[u8], w: usize, h: usize) -> f64 {
     sum as f64 / n as f64
 }
 
+/// The 180 x 180 degree equirect that ffmpeg was asked for.
+const SPEC: EquirectSpec = EquirectSpec {
+    width_px: N,
+    height_px: N,
+    fov_h_deg: 180.0,
+    fov_v_deg: 180.0,
+    view: f2m_runtime::remap::View::AXIS,
+};
+
+/// Our equirect of the test image ([`SPEC`]), and ffmpeg's.
+fn ours_and_ffmpeg() -> (Vec<u8>, Vec<u8>) {
+    (remap(SPEC), read("ffmpeg_equirect_out.rgb"))
+}
+
 #[test]
 fn matches_ffmpeg_v360() {
-    let spec = EquirectSpec {
-        width_px: N,
-        height_px: N,
-        fov_h_deg: 180.0,
-        fov_v_deg: 180.0,
-        view: f2m_runtime::remap::View::AXIS,
-    };
-    let ours = remap(spec);
-    let ff = read("ffmpeg_equirect_out.rgb");
+    let (ours, ff) = ours_and_ffmpeg();
     let mad = mad_inside(&ours, &ff, N as usize, N as usize);
     println!("mean absolute difference vs ffmpeg: {:.3} / 255", mad);
     assert!(mad <= 3.0, "mean absolute difference {mad} / 255");
@@ -69,15 +75,7 @@ fn matches_ffmpeg_v360() {
 #[test]
 fn flipped_or_shifted_orientation_would_fail() {
     // The comparison can fail: a mirrored or half-pixel-shifted geometry is far off.
-    let spec = EquirectSpec {
-        width_px: N,
-        height_px: N,
-        fov_h_deg: 180.0,
-        fov_v_deg: 180.0,
-        view: f2m_runtime::remap::View::AXIS,
-    };
-    let ours = remap(spec);
-    let ff = read("ffmpeg_equirect_out.rgb");
+    let (ours, ff) = ours_and_ffmpeg();
     let w = N as usize;
     let mut mirrored = ours.clone();
     for y in 0..w {
@@ -92,7 +90,7 @@ fn flipped_or_shifted_orientation_would_fail() {
         fov_h_deg: 190.0,
         fov_v_deg: 190.0f64.min(180.0),
         view: f2m_runtime::remap::View::AXIS,
-        ..spec
+        ..SPEC
     });
     assert!(mad_inside(&wider, &ff, w, w) > 3.0 * mad_inside(&ours, &ff, w, w));
 }
