@@ -29,7 +29,7 @@ use glam::{Affine3A, Mat3, Vec2, Vec3};
 
 use super::appearance::{albedo, Split, Subject};
 use super::camera::{convert, ExactLens, FastLens, OutFormat, Sensor, SensorScratch};
-use super::mount::MountJitter;
+use super::mount::{MountJitter, MountParams};
 use super::pose::{euler_to_mat3, j, Activity, Clip};
 use super::raster::{draw_mesh, Canvas, DrawStats, Light, MeshScratch, RasterParams};
 use super::rng::{derive, Pcg32};
@@ -421,36 +421,11 @@ impl<'a> Generator<'a> {
             })?;
 
         // The floor under the lowest vertex; the world is the model frame shifted.
-        let up_cam = r_cm * Vec3::Y;
-        let h_min = self
-            .verts
-            .iter()
-            .fold(f32::INFINITY, |m, v| m.min(up_cam.dot(*v)));
-        let floor_model_y = h_min + model_from_cam.translation.y;
-        let offset = Vec3::new(
-            sample.path_xz_m[0] - joints_model[0].x,
-            -floor_model_y,
-            sample.path_xz_m[1] - joints_model[0].z,
-        );
+        let offset = world_offset(&self.verts, r_cm, &model_from_cam, joints_model[0], sample.path_xz_m);
         let world_from_model = Affine3A::from_translation(offset);
         let cam_from_world = cam_from_model * world_from_model.inverse();
 
-        // Contact shadows under the pelvis and the feet.
-        let ground = |p: Vec3| Vec2::new(p.x + offset.x, p.z + offset.z);
-        let height = |p: Vec3| (p.y + offset.y).max(0.0);
-        let blobs = [
-            Blob::new(ground(joints_model[j::PELVIS]), 0.28, 0.3),
-            Blob::new(
-                ground(joints_model[j::L_FOOT]),
-                0.09,
-                0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp(),
-            ),
-            Blob::new(
-                ground(joints_model[j::R_FOOT]),
-                0.09,
-                0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp(),
-            ),
-        ];
+        let blobs = contact_shadows(&joints_model, offset);
         // The held object: in the hand's frame, out along the hand and under the palm.
         let held_from_world = st.scene.held.map(|(size, _)| {
             let side = if st.held_hand == j::L_HAND { 1.0 } else { -1.0 };
@@ -459,26 +434,7 @@ impl<'a> Generator<'a> {
             (world_from_model * frames_model[st.held_hand] * local).inverse()
         });
 
-        // The key light's shadow of the body on the floor.
-        let mut shadows = [Capsule::default(); SHADOW_SEGMENTS.len()];
-        let mut n_shadows = 0;
-        if st.rig.key_from_above() {
-            let l = st.rig.key_dir;
-            let on_floor = |p: Vec3| {
-                let q = p + offset;
-                let k = q.y.max(0.0) / l.y;
-                Vec2::new(q.x - l.x * k, q.z - l.z * k)
-            };
-            for (a, b, r) in SHADOW_SEGMENTS {
-                shadows[n_shadows] = Capsule::new(
-                    on_floor(joints_model[a]),
-                    on_floor(joints_model[b]),
-                    r,
-                    st.rig.shadow_soft_m,
-                );
-                n_shadows += 1;
-            }
-        }
+        let (shadows, n_shadows) = key_light_shadows(&st.rig, &joints_model, offset);
 
         // Draw: body first, then the scene where it is nearer, then anything at the lens.
         let light = Light::from_rig(&st.rig, r_cm);
@@ -522,44 +478,13 @@ impl<'a> Generator<'a> {
         );
         convert(&self.rgb8, self.width, self.cfg.format, &mut self.out);
 
-        // Ground truth.
-        let mut gt = GroundTruth {
-            flags: gt_flags::MOUNT_KNOWN,
-            subject_id,
-            betas: st.subject.betas,
-            ..GroundTruth::default()
-        };
-        for (i, r) in rot_cam.iter().enumerate() {
-            // A rendered pose is a rotation; a degenerate one is written as no rotation.
-            gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).unwrap_or(Vec3::ZERO).to_array();
-        }
-        gt.transl_m = transl_cam.to_array();
-        let mut in_image = 0u32;
-        for (i, jc) in joints_cam.iter().enumerate() {
-            gt.joints_in_cam_m[i] = jc.to_array();
-            match self.calib.lens.project(*jc) {
-                Some(px) => {
-                    gt.joints_2d_px[i] = px.to_array();
-                    if px.x >= 0.0
-                        && px.y >= 0.0
-                        && px.x < self.width as f32
-                        && px.y < self.height as f32
-                    {
-                        in_image |= 1 << i;
-                    }
-                }
-                None => gt.joints_2d_px[i] = [f32::NAN; 2],
-            }
-        }
-        gt.in_image = in_image;
-        gt.visible = in_image;
-        let cfh = mount.cam_from_head();
-        let m = Mat3::from(cfh.matrix3);
-        for (r, row) in gt.cam_from_head.iter_mut().enumerate() {
-            let rr = m.row(r);
-            *row = [rr.x, rr.y, rr.z, cfh.translation[r]];
-        }
-        self.last_gt = gt;
+        self.last_gt = ground_truth(
+            &self.calib,
+            (self.width, self.height),
+            (subject_id, &st.subject.betas),
+            (&rot_cam, transl_cam, &joints_cam),
+            &mount,
+        );
         Ok(FrameInfo {
             subject: subject_id,
             frame_in_clip,
@@ -585,4 +510,109 @@ impl<'a> Generator<'a> {
     pub fn vertices_in_cam_m(&self) -> &[Vec3] {
         &self.verts
     }
+}
+
+/// A frame's ground truth: the pose and joints in the camera frame, the 2D joints through
+/// the exact (f64) lens with the in-image mask, and the frame's mount.
+fn ground_truth(
+    calib: &Calibration,
+    (width, height): (usize, usize),
+    (subject_id, betas): (u32, &[f32; 10]),
+    (rot_cam, transl_cam, joints_cam): (&[Mat3; NUM_JOINTS], Vec3, &[Vec3; NUM_JOINTS]),
+    mount: &MountParams,
+) -> GroundTruth {
+    let mut gt = GroundTruth {
+        flags: gt_flags::MOUNT_KNOWN,
+        subject_id,
+        betas: *betas,
+        ..GroundTruth::default()
+    };
+    for (i, r) in rot_cam.iter().enumerate() {
+        // A rendered pose is a rotation; a degenerate one is written as no rotation.
+        gt.pose_axis_angle[i] = mat3_to_axis_angle(*r).unwrap_or(Vec3::ZERO).to_array();
+    }
+    gt.transl_m = transl_cam.to_array();
+    let mut in_image = 0u32;
+    for (i, jc) in joints_cam.iter().enumerate() {
+        gt.joints_in_cam_m[i] = jc.to_array();
+        match calib.lens.project(*jc) {
+            Some(px) => {
+                gt.joints_2d_px[i] = px.to_array();
+                if px.x >= 0.0
+                    && px.y >= 0.0
+                    && px.x < width as f32
+                    && px.y < height as f32
+                {
+                    in_image |= 1 << i;
+                }
+            }
+            None => gt.joints_2d_px[i] = [f32::NAN; 2],
+        }
+    }
+    gt.in_image = in_image;
+    gt.visible = in_image;
+    let cfh = mount.cam_from_head();
+    let m = Mat3::from(cfh.matrix3);
+    for (r, row) in gt.cam_from_head.iter_mut().enumerate() {
+        let rr = m.row(r);
+        *row = [rr.x, rr.y, rr.z, cfh.translation[r]];
+    }
+    gt
+}
+
+/// World from model, a translation: the floor under the lowest vertex (`verts` in the
+/// camera frame, `r_cm` the camera-from-model rotation), the pelvis over the walked path.
+fn world_offset(verts: &[Vec3], r_cm: Mat3, model_from_cam: &Affine3A, pelvis_model: Vec3, path_xz_m: [f32; 2]) -> Vec3 {
+    let up_cam = r_cm * Vec3::Y;
+    let h_min = verts.iter().fold(f32::INFINITY, |m, v| m.min(up_cam.dot(*v)));
+    let floor_model_y = h_min + model_from_cam.translation.y;
+    Vec3::new(path_xz_m[0] - pelvis_model.x, -floor_model_y, path_xz_m[1] - pelvis_model.z)
+}
+
+/// Contact shadows under the pelvis and the feet (`offset`: world from model).
+fn contact_shadows(joints_model: &[Vec3; NUM_JOINTS], offset: Vec3) -> [Blob; 3] {
+    let ground = |p: Vec3| Vec2::new(p.x + offset.x, p.z + offset.z);
+    let height = |p: Vec3| (p.y + offset.y).max(0.0);
+    [
+        Blob::new(ground(joints_model[j::PELVIS]), 0.28, 0.3),
+        Blob::new(
+            ground(joints_model[j::L_FOOT]),
+            0.09,
+            0.45 * (-height(joints_model[j::L_FOOT]) / 0.12).exp(),
+        ),
+        Blob::new(
+            ground(joints_model[j::R_FOOT]),
+            0.09,
+            0.45 * (-height(joints_model[j::R_FOOT]) / 0.12).exp(),
+        ),
+    ]
+}
+
+/// The key light's shadow of the body on the floor: capsules along the body's segments
+/// (none when the key light is not above), and how many.
+fn key_light_shadows(
+    rig: &LightRig,
+    joints_model: &[Vec3; NUM_JOINTS],
+    offset: Vec3,
+) -> ([Capsule; SHADOW_SEGMENTS.len()], usize) {
+    let mut shadows = [Capsule::default(); SHADOW_SEGMENTS.len()];
+    let mut n_shadows = 0;
+    if rig.key_from_above() {
+        let l = rig.key_dir;
+        let on_floor = |p: Vec3| {
+            let q = p + offset;
+            let k = q.y.max(0.0) / l.y;
+            Vec2::new(q.x - l.x * k, q.z - l.z * k)
+        };
+        for (a, b, r) in SHADOW_SEGMENTS {
+            shadows[n_shadows] = Capsule::new(
+                on_floor(joints_model[a]),
+                on_floor(joints_model[b]),
+                r,
+                rig.shadow_soft_m,
+            );
+            n_shadows += 1;
+        }
+    }
+    (shadows, n_shadows)
 }
