@@ -12,7 +12,7 @@ use anyhow::{bail, Context};
 use f2m_runtime::lens::{file::parse_toml, Calibration, Lens};
 use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::recording::{
-    FrameLayout, GroundTruth, Header, NewFrame, PixelFormat, SyncPolicy, Writer, WriterOptions,
+    FrameLayout, GroundTruth, Header, NewFrame, SyncPolicy, Writer, WriterOptions,
 };
 use f2m_runtime::remap::{EquirectSpec, RemapEntry, RemapTable, Remapper, View};
 use f2m_runtime::smpl::{npz::Npz, BodyModel};
@@ -355,6 +355,134 @@ fn lens_json(calib: &Calibration) -> anyhow::Result<serde_json::Value> {
 
 use super::recording::partial_path;
 
+/// `--train-tensors DIR`: the remapper and the tensor writer (a previous run's
+/// `meta.json` removed first, so an interrupted run never looks complete).
+fn open_tensors(a: &Args, calib: &Calibration, layout: FrameLayout) -> anyhow::Result<Option<TensorOut>> {
+    Ok(match &a.train_tensors {
+    Some(dir) => {
+        let (remapper, spec, remap_what) = remapper(a, calib, layout)?;
+        // meta.json marks a complete set: drop a previous run's before overwriting
+        // its images, so an interrupted run never looks complete.
+        let stale = dir.join("meta.json");
+        if stale.exists() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("removing the previous {}", stale.display()))?;
+        }
+        let writer = TensorWriter::create(
+            dir,
+            u64::from(a.frames),
+            spec.height_px,
+            spec.width_px,
+            &calib.lens,
+            (calib.width_px, calib.height_px),
+        )
+        .with_context(|| format!("--train-tensors {}", dir.display()))?;
+        Some(TensorOut {
+            equirect: vec![0u8; remapper.rgb8_len()],
+            remapper,
+            spec,
+            remap_what,
+            writer,
+            subjects: Vec::new(),
+        })
+    }
+    None => None,
+})
+}
+
+/// `--out`: the recording writer (to a partial file, renamed when complete), its header
+/// carrying the calibration and the synth's settings.
+fn open_recording(
+    a: &Args,
+    calib_text: &str,
+    producer: &str,
+    subjects: u32,
+    body_path: &Path,
+    body: &BodyModel,
+) -> anyhow::Result<Option<Writer>> {
+    Ok(match &a.out {
+    Some(out) => {
+        let header = Header::new(calib_text.to_string())
+            .with_meta("producer", producer.to_string())
+            .with_meta("synth_version", SYNTH_VERSION.to_string())
+            .with_meta("synth_seed", a.seed.to_string())
+            .with_meta("split", a.split.name())
+            .with_meta("style", a.style.name())
+            .with_meta("subjects", subjects.to_string())
+            .with_meta("first_subject", a.first_subject.to_string())
+            .with_meta("fps", format!("{}", a.fps))
+            .with_meta(
+                "body_model",
+                body_path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+            )
+            .with_meta("body_vertices", body.num_vertices().to_string());
+        if out.exists() && !a.force {
+            anyhow::bail!("{}: already exists; pass --force to replace it (it is replaced only once the new recording is complete)", out.display());
+        }
+        Some(
+            Writer::create(
+                partial_path(out),
+                &header,
+                WriterOptions {
+                    sync: SyncPolicy::OnClose,
+                    write_index: true,
+                },
+            )
+            .with_context(|| format!("creating {}", out.display()))?,
+        )
+    }
+    None => None,
+})
+}
+
+/// Close the training tensors with their `meta.json` (what makes the set complete).
+fn finish_tensors(
+    t: TensorOut,
+    a: &Args,
+    calib: &Calibration,
+    global: u32,
+    producer: &str,
+    render_s: f64,
+) -> anyhow::Result<()> {
+    let mut subjects_seen = t.subjects.clone();
+    subjects_seen.sort_unstable();
+    subjects_seen.dedup();
+    let meta = serde_json::json!({
+        "n": global,
+        "input_hw": [t.spec.height_px, t.spec.width_px],
+        "fov_deg": [t.spec.fov_h_deg, t.spec.fov_v_deg],
+        "split": a.split.name(),
+        "subjects": subjects_seen.len(),
+        "first_subject": a.first_subject,
+        "lens": lens_json(calib)?,
+        "calibration_fingerprint": format!("{:#018x}", calib.fingerprint()),
+        "remap": t.remap_what,
+        "style": a.style.name(),
+        "activities": Activity::ALL.iter().map(|x| x.name()).collect::<Vec<_>>(),
+        "seed": a.seed,
+        "fps": a.fps,
+        "format": a.format.name(),
+        "producer": producer,
+        "synth_version": SYNTH_VERSION,
+        "recordings": a.out.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "seconds": render_s,
+    });
+    let dir = t.writer.finish(&meta)?;
+    if !a.quiet {
+        eprintln!(
+            "f2m synth: training tensors {} frames {}x{} -> {}",
+            global,
+            t.spec.width_px,
+            t.spec.height_px,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     if a.frames == 0 {
         bail!("--frames: expected at least 1 frame");
@@ -386,13 +514,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut gen =
         Generator::new(&body, &weights.data, &calib, cfg).context("setting up the renderer")?;
     let (w, h) = (gen.width(), gen.height());
-    let pixel_format = match a.format {
-        OutFormat::Rgb24 => PixelFormat::Rgb24,
-        OutFormat::Yuyv => PixelFormat::Yuyv,
-        OutFormat::Grey => PixelFormat::Grey,
-    };
     let layout = FrameLayout {
-        pixel_format,
+        pixel_format: a.format.pixel_format(),
         width_px: w as u32,
         height_px: h as u32,
         stride_bytes: (w * a.format.bytes_per_pixel()) as u32,
@@ -402,72 +525,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         env!("CARGO_PKG_VERSION")
     );
 
-    let mut tensors = match &a.train_tensors {
-        Some(dir) => {
-            let (remapper, spec, remap_what) = remapper(&a, &calib, layout)?;
-            // meta.json marks a complete set: drop a previous run's before overwriting
-            // its images, so an interrupted run never looks complete.
-            let stale = dir.join("meta.json");
-            if stale.exists() {
-                std::fs::remove_file(&stale)
-                    .with_context(|| format!("removing the previous {}", stale.display()))?;
-            }
-            let writer = TensorWriter::create(
-                dir,
-                u64::from(a.frames),
-                spec.height_px,
-                spec.width_px,
-                &calib.lens,
-                (calib.width_px, calib.height_px),
-            )
-            .with_context(|| format!("--train-tensors {}", dir.display()))?;
-            Some(TensorOut {
-                equirect: vec![0u8; remapper.rgb8_len()],
-                remapper,
-                spec,
-                remap_what,
-                writer,
-                subjects: Vec::new(),
-            })
-        }
-        None => None,
-    };
-    let mut writer = match &a.out {
-        Some(out) => {
-            let header = Header::new(calib_text.clone())
-                .with_meta("producer", producer.clone())
-                .with_meta("synth_version", SYNTH_VERSION.to_string())
-                .with_meta("synth_seed", a.seed.to_string())
-                .with_meta("split", a.split.name())
-                .with_meta("style", a.style.name())
-                .with_meta("subjects", subjects.to_string())
-                .with_meta("first_subject", a.first_subject.to_string())
-                .with_meta("fps", format!("{}", a.fps))
-                .with_meta(
-                    "body_model",
-                    body_path
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default(),
-                )
-                .with_meta("body_vertices", body.num_vertices().to_string());
-            if out.exists() && !a.force {
-                anyhow::bail!("{}: already exists; pass --force to replace it (it is replaced only once the new recording is complete)", out.display());
-            }
-            Some(
-                Writer::create(
-                    partial_path(out),
-                    &header,
-                    WriterOptions {
-                        sync: SyncPolicy::OnClose,
-                        write_index: true,
-                    },
-                )
-                .with_context(|| format!("creating {}", out.display()))?,
-            )
-        }
-        None => None,
-    };
+    let mut tensors = open_tensors(&a, &calib, layout)?;
+    let mut writer = open_recording(&a, &calib_text, &producer, subjects, &body_path, &body)?;
     let mut sheet = a.contact_sheet.as_ref().map(|_| Sheet::new(a.frames, w, h));
 
     let mut activity_frames = [0u32; Activity::ALL.len()];
@@ -521,39 +580,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         _ => None,
     };
     if let Some(t) = tensors {
-        let mut subjects_seen = t.subjects.clone();
-        subjects_seen.sort_unstable();
-        subjects_seen.dedup();
-        let meta = serde_json::json!({
-            "n": global,
-            "input_hw": [t.spec.height_px, t.spec.width_px],
-            "fov_deg": [t.spec.fov_h_deg, t.spec.fov_v_deg],
-            "split": a.split.name(),
-            "subjects": subjects_seen.len(),
-            "first_subject": a.first_subject,
-            "lens": lens_json(&calib)?,
-            "calibration_fingerprint": format!("{:#018x}", calib.fingerprint()),
-            "remap": t.remap_what,
-            "style": a.style.name(),
-            "activities": Activity::ALL.iter().map(|x| x.name()).collect::<Vec<_>>(),
-            "seed": a.seed,
-            "fps": a.fps,
-            "format": a.format.name(),
-            "producer": producer,
-            "synth_version": SYNTH_VERSION,
-            "recordings": a.out.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-            "seconds": render_s,
-        });
-        let dir = t.writer.finish(&meta)?;
-        if !a.quiet {
-            eprintln!(
-                "f2m synth: training tensors {} frames {}x{} -> {}",
-                global,
-                t.spec.width_px,
-                t.spec.height_px,
-                dir.display()
-            );
-        }
+        finish_tensors(t, &a, &calib, global, &producer, render_s)?;
     }
     if let (Some(path), Some(sheet)) = (&a.contact_sheet, sheet) {
         sheet.save(path)?;
