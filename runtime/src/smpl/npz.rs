@@ -118,23 +118,7 @@ impl Npz {
 
     /// A float array (f32 or f64 on disk) as f64; `None` if the key is absent.
     pub fn f64_opt(&mut self, key: &str) -> Result<Option<Array<f64>>, NpzError> {
-        const EXPECTED: &str = "a float array (f4 or f8)";
-        let Npz { path, archive } = self;
-        let path: &Path = path;
-        let file = match archive.by_name(key) {
-            Ok(Some(f)) => f,
-            Ok(None) => return Ok(None),
-            Err(source) => return Err(NpzError::Read { path: path.to_path_buf(), key: key.to_owned(), source }),
-        };
-        check_size(path, key, &file)?;
-        let (shape, order) = (shape_of(&file), file.order());
-        let ts = plain_type(path, key, &file.dtype(), EXPECTED)?;
-        let data = match (ts.type_char(), ts.size_field()) {
-            (TypeChar::Float, 8) => collect::<f64, f64>(path, key, file, |v| v)?,
-            (TypeChar::Float, 4) => collect::<f32, f64>(path, key, file, f64::from)?,
-            _ => return Err(dtype_error(path, key, EXPECTED, &ts.to_string())),
-        };
-        Ok(Some(to_c_order(data, shape, order)))
+        self.typed_opt(key)
     }
 
     /// [`Self::f64_opt`], the key required.
@@ -144,7 +128,11 @@ impl Npz {
 
     /// An integer array (any width, signed or unsigned) as i64; `None` if absent.
     pub fn i64_opt(&mut self, key: &str) -> Result<Option<Array<i64>>, NpzError> {
-        const EXPECTED: &str = "an integer array (i1..i8 or u1..u8)";
+        self.typed_opt(key)
+    }
+
+    /// Array `key` read as `T` (size-checked, its dtype one `T` accepts), C order.
+    fn typed_opt<T: Element>(&mut self, key: &str) -> Result<Option<Array<T>>, NpzError> {
         let Npz { path, archive } = self;
         let path: &Path = path;
         let file = match archive.by_name(key) {
@@ -154,8 +142,43 @@ impl Npz {
         };
         check_size(path, key, &file)?;
         let (shape, order) = (shape_of(&file), file.order());
-        let ts = plain_type(path, key, &file.dtype(), EXPECTED)?;
-        let data = match (ts.type_char(), ts.size_field()) {
+        let ts = plain_type(path, key, &file.dtype(), T::EXPECTED)?;
+        let data = T::decode(path, key, &ts, file)?;
+        Ok(Some(to_c_order(data, shape, order)))
+    }
+
+    /// [`Self::i64_opt`], the key required.
+    pub fn i64(&mut self, key: &str) -> Result<Array<i64>, NpzError> {
+        self.i64_opt(key)?.ok_or_else(|| self.missing(key))
+    }
+
+    fn missing(&self, key: &str) -> NpzError {
+        NpzError::MissingKey { path: self.path.clone(), key: key.to_owned() }
+    }
+}
+
+/// The element types arrays are read as, and how each on-disk dtype becomes one.
+trait Element: Sized + Copy {
+    /// What the error says was expected.
+    const EXPECTED: &'static str;
+    fn decode(path: &Path, key: &str, ts: &npyz::TypeStr, file: npyz::NpyFile<impl std::io::Read>) -> Result<Vec<Self>, NpzError>;
+}
+
+impl Element for f64 {
+    const EXPECTED: &'static str = "a float array (f4 or f8)";
+    fn decode(path: &Path, key: &str, ts: &npyz::TypeStr, file: npyz::NpyFile<impl std::io::Read>) -> Result<Vec<f64>, NpzError> {
+        Ok(match (ts.type_char(), ts.size_field()) {
+            (TypeChar::Float, 8) => collect::<f64, f64>(path, key, file, |v| v)?,
+            (TypeChar::Float, 4) => collect::<f32, f64>(path, key, file, f64::from)?,
+            _ => return Err(dtype_error(path, key, Self::EXPECTED, &ts.to_string())),
+        })
+    }
+}
+
+impl Element for i64 {
+    const EXPECTED: &'static str = "an integer array (i1..i8 or u1..u8)";
+    fn decode(path: &Path, key: &str, ts: &npyz::TypeStr, file: npyz::NpyFile<impl std::io::Read>) -> Result<Vec<i64>, NpzError> {
+        Ok(match (ts.type_char(), ts.size_field()) {
             (TypeChar::Int, 8) => collect::<i64, i64>(path, key, file, |v| v)?,
             (TypeChar::Int, 4) => collect::<i32, i64>(path, key, file, i64::from)?,
             (TypeChar::Int, 2) => collect::<i16, i64>(path, key, file, i64::from)?,
@@ -173,18 +196,8 @@ impl Npz {
             (TypeChar::Uint, 4) => collect::<u32, i64>(path, key, file, i64::from)?,
             (TypeChar::Uint, 2) => collect::<u16, i64>(path, key, file, i64::from)?,
             (TypeChar::Uint, 1) => collect::<u8, i64>(path, key, file, i64::from)?,
-            _ => return Err(dtype_error(path, key, EXPECTED, &ts.to_string())),
-        };
-        Ok(Some(to_c_order(data, shape, order)))
-    }
-
-    /// [`Self::i64_opt`], the key required.
-    pub fn i64(&mut self, key: &str) -> Result<Array<i64>, NpzError> {
-        self.i64_opt(key)?.ok_or_else(|| self.missing(key))
-    }
-
-    fn missing(&self, key: &str) -> NpzError {
-        NpzError::MissingKey { path: self.path.clone(), key: key.to_owned() }
+            _ => return Err(dtype_error(path, key, Self::EXPECTED, &ts.to_string())),
+        })
     }
 }
 
