@@ -435,6 +435,20 @@ fn draw_wall_texture(rng: &mut Pcg32, style: Style) -> Texture {
     }
 }
 
+
+/// One frame's shading of the room, the floor and the plain backdrop.
+struct FrameLighting {
+    /// Room faces: -x, +x, floor, ceiling, -z, +z (inward normals).
+    room_shade: [[f32; 3]; 6],
+    /// The floor without the key light, and the key light's term on it.
+    floor_base: [f32; 3],
+    floor_key: f32,
+    backdrop_flat: [f32; 3],
+}
+
+/// A frame's boxes with the shading of each face.
+type BoxList = [Option<(SceneBox, [[f32; 3]; 6])>; MAX_BOXES + 1];
+
 impl Scene {
     /// Random surroundings around `path_xz_m` (the clip's pelvis positions) from
     /// `style`'s families; a table in front of the wearer when they stay in place
@@ -665,17 +679,8 @@ impl Scene {
 
     /// Ray cast every valid pixel and write where the scene is nearer than the canvas.
     /// `box_masks` is scratch of one `u32` per tile.
-    pub fn render(
-        &self,
-        rays: &Rays,
-        view: &FrameView<'_>,
-        canvas: &mut Canvas,
-        box_masks: &mut Vec<u32>,
-    ) {
-        let world_from_cam = view.cam_from_world.inverse();
-        let rot_wc = Mat3::from(world_from_cam.matrix3);
-        let cam_w = Vec3::from(world_from_cam.translation);
-        let light = &view.light;
+    /// The frame's shading of the room faces, the floor and the plain backdrop.
+    fn frame_lighting(&self, light: &Light) -> FrameLighting {
         // Room faces: -x, +x, floor, ceiling, -z, +z (inward normals).
         let room_shade = [
             light.shade(Vec3::X),
@@ -696,9 +701,12 @@ impl Scene {
             let k = 0.5 * (k + kf);
             [self.backdrop_rgb[0] * k, self.backdrop_rgb[1] * k, self.backdrop_rgb[2] * k]
         };
+        FrameLighting { room_shade, floor_base, floor_key, backdrop_flat }
+    }
 
-        // Boxes of this frame: the static ones and the held object.
-        let mut list: [Option<(SceneBox, [[f32; 3]; 6])>; MAX_BOXES + 1] = [None; MAX_BOXES + 1];
+    /// The frame's boxes (the static ones and the held object) with each face's shading.
+    fn frame_boxes(&self, view: &FrameView<'_>, light: &Light) -> (BoxList, usize) {
+        let mut list: BoxList = [None; MAX_BOXES + 1];
         let mut nb = 0;
         let held_box = match (self.held, view.held_from_world) {
             (Some((size, colour)), Some(hfw)) => Some(SceneBox {
@@ -730,6 +738,102 @@ impl Scene {
                 nb += 1;
             }
         }
+        (list, nb)
+    }
+
+    /// Distance and face of the background along `rw` (world frame) from `cam_w`: the
+    /// room's wall, floor or ceiling, or the open floor or sky.
+    #[inline]
+    fn background_hit(&self, rw: Vec3, cam_w: Vec3, (rmin_a, rmax_a, cam_a): (Vec3A, Vec3A, Vec3A)) -> (f32, usize) {
+        match self.backdrop {
+            Backdrop::Room => {
+                // The camera is inside the room: exit distance of the slab.
+                let d = Vec3A::from(rw);
+                let pos = d.cmpgt(Vec3A::ZERO);
+                let bound = Vec3A::select(pos, rmax_a, rmin_a);
+                let t3 = (bound - cam_a) / d;
+                let t3 = Vec3A::select(t3.cmpgt(Vec3A::ZERO), t3, Vec3A::INFINITY);
+                let base_face =
+                    |axis: usize, positive: bool| 2 * axis + positive as usize;
+                if t3.x <= t3.y && t3.x <= t3.z {
+                    (t3.x, base_face(0, rw.x > 0.0))
+                } else if t3.y <= t3.z {
+                    (t3.y, base_face(1, rw.y > 0.0))
+                } else {
+                    (t3.z, base_face(2, rw.z > 0.0))
+                }
+            }
+            Backdrop::Open | Backdrop::Plain => {
+                if rw.y < -1e-6 {
+                    (-cam_w.y / rw.y, FLOOR)
+                } else {
+                    (1e6, SKY)
+                }
+            }
+        }
+    }
+
+    /// The background's colour at distance `t_bg` along `rw` on `face`: the sky, the
+    /// floor (texture, contact shadows, the key light's shadow, haze) or a wall.
+    #[inline]
+    fn background_colour(&self, face: usize, rw: Vec3, t_bg: f32, cam_w: Vec3, view: &FrameView<'_>, lit: &FrameLighting) -> [f32; 3] {
+        let light = &view.light;
+        if face == SKY {
+            match self.backdrop {
+                Backdrop::Plain => lit.backdrop_flat,
+                _ => mix(self.sky_horizon, self.sky_zenith, rw.y.max(0.0).sqrt()),
+            }
+        } else {
+            let p = cam_w + rw * t_bg;
+            let footprint = t_bg * 0.015 / rw.y.abs().max(0.15);
+            if face == FLOOR {
+                let base = self.floor_colour(p.x, p.z, footprint, view.blobs);
+                let q = Vec2::new(p.x, p.z);
+                let mut cover = 0.0f32;
+                for c in view.shadows {
+                    cover = cover.max(c.coverage(q));
+                }
+                let k = lit.floor_key * (1.0 - cover * view.shadow_strength);
+                let lit_rgb = [
+                    base[0] * (lit.floor_base[0] + light.key_rgb[0] * k),
+                    base[1] * (lit.floor_base[1] + light.key_rgb[1] * k),
+                    base[2] * (lit.floor_base[2] + light.key_rgb[2] * k),
+                ];
+                match self.backdrop {
+                    Backdrop::Room => lit_rgb,
+                    Backdrop::Open => {
+                        mix(lit_rgb, self.sky_horizon, 1.0 - (-t_bg / self.haze_m).exp())
+                    }
+                    Backdrop::Plain => {
+                        mix(lit_rgb, lit.backdrop_flat, 1.0 - (-t_bg / 6.0).exp())
+                    }
+                }
+            } else {
+                let base = match face {
+                    3 => self.ceiling,
+                    0 | 1 => self.wall_colour(p.z, p.y, t_bg * 0.015),
+                    _ => self.wall_colour(p.x, p.y, t_bg * 0.015),
+                };
+                shade_mul(base, lit.room_shade.get(face).copied().unwrap_or([1.0; 3]))
+            }
+        }
+    }
+
+    pub fn render(
+        &self,
+        rays: &Rays,
+        view: &FrameView<'_>,
+        canvas: &mut Canvas,
+        box_masks: &mut Vec<u32>,
+    ) {
+        let world_from_cam = view.cam_from_world.inverse();
+        let rot_wc = Mat3::from(world_from_cam.matrix3);
+        let cam_w = Vec3::from(world_from_cam.translation);
+        let light = &view.light;
+        let lit = self.frame_lighting(light);
+
+        // Boxes of this frame: the static ones and the held object.
+        let (list, nb) = self.frame_boxes(view, light);
         // Per-tile candidate masks from the bounding spheres.
         box_masks.clear();
         box_masks.resize(rays.tiles.len(), 0);
@@ -818,32 +922,7 @@ impl Scene {
                         }
                     }
                     let rw = rot_wc * r;
-                    let (t_bg, face) = match self.backdrop {
-                        Backdrop::Room => {
-                            // The camera is inside the room: exit distance of the slab.
-                            let d = Vec3A::from(rw);
-                            let pos = d.cmpgt(Vec3A::ZERO);
-                            let bound = Vec3A::select(pos, rmax_a, rmin_a);
-                            let t3 = (bound - cam_a) / d;
-                            let t3 = Vec3A::select(t3.cmpgt(Vec3A::ZERO), t3, Vec3A::INFINITY);
-                            let base_face =
-                                |axis: usize, positive: bool| 2 * axis + positive as usize;
-                            if t3.x <= t3.y && t3.x <= t3.z {
-                                (t3.x, base_face(0, rw.x > 0.0))
-                            } else if t3.y <= t3.z {
-                                (t3.y, base_face(1, rw.y > 0.0))
-                            } else {
-                                (t3.z, base_face(2, rw.z > 0.0))
-                            }
-                        }
-                        Backdrop::Open | Backdrop::Plain => {
-                            if rw.y < -1e-6 {
-                                (-cam_w.y / rw.y, FLOOR)
-                            } else {
-                                (1e6, SKY)
-                            }
-                        }
-                    };
+                    let (t_bg, face) = self.background_hit(rw, cam_w, (rmin_a, rmax_a, cam_a));
                     let t_hit = best_t.min(t_bg);
                     if !(t_hit < depth) {
                         continue;
@@ -856,44 +935,8 @@ impl Scene {
                             },
                             None => [0.0; 3],
                         }
-                    } else if face == SKY {
-                        match self.backdrop {
-                            Backdrop::Plain => backdrop_flat,
-                            _ => mix(self.sky_horizon, self.sky_zenith, rw.y.max(0.0).sqrt()),
-                        }
                     } else {
-                        let p = cam_w + rw * t_bg;
-                        let footprint = t_bg * 0.015 / rw.y.abs().max(0.15);
-                        if face == FLOOR {
-                            let base = self.floor_colour(p.x, p.z, footprint, view.blobs);
-                            let q = Vec2::new(p.x, p.z);
-                            let mut cover = 0.0f32;
-                            for c in view.shadows {
-                                cover = cover.max(c.coverage(q));
-                            }
-                            let k = floor_key * (1.0 - cover * view.shadow_strength);
-                            let lit = [
-                                base[0] * (floor_base[0] + light.key_rgb[0] * k),
-                                base[1] * (floor_base[1] + light.key_rgb[1] * k),
-                                base[2] * (floor_base[2] + light.key_rgb[2] * k),
-                            ];
-                            match self.backdrop {
-                                Backdrop::Room => lit,
-                                Backdrop::Open => {
-                                    mix(lit, self.sky_horizon, 1.0 - (-t_bg / self.haze_m).exp())
-                                }
-                                Backdrop::Plain => {
-                                    mix(lit, backdrop_flat, 1.0 - (-t_bg / 6.0).exp())
-                                }
-                            }
-                        } else {
-                            let base = match face {
-                                3 => self.ceiling,
-                                0 | 1 => self.wall_colour(p.z, p.y, t_bg * 0.015),
-                                _ => self.wall_colour(p.x, p.y, t_bg * 0.015),
-                            };
-                            shade_mul(base, room_shade.get(face).copied().unwrap_or([1.0; 3]))
-                        }
+                        self.background_colour(face, rw, t_bg, cam_w, view, &lit)
                     };
                     if let (Some(zb), Some(px)) =
                         (canvas.depth_m.get_mut(idx), canvas.rgb.get_mut(idx))
