@@ -89,6 +89,9 @@ pub struct Config {
     /// The smoothing applied to poses before they are sent; `None`: off.
     pub filter: Option<f2m_runtime::filter::FilterParams>,
     pub osc: f2m_runtime::link::osc::OscOptions,
+    /// Load the model's compiled form (`f2m compile`, `<model>.nnef.tar`) when it matches;
+    /// under `--trust` only when it is signed too (`startup::load_config`).
+    pub use_compiled: bool,
 }
 
 /// The shipped model: of `models/edge/edge_f32.onnx` and `edge_int8.onnx`, the form tract
@@ -232,6 +235,7 @@ impl Partial {
             osc.root_height_m = h;
         }
         Ok(Config {
+            use_compiled: true,
             filter,
             osc,
             source,
