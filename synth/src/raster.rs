@@ -212,47 +212,9 @@ pub fn draw_mesh<P: Projector + ?Sized>(
         .len()
         .min(scratch.ok.len())
         .min(albedo.len());
-    for i in 0..n {
-        let p = vertices_in_cam_m[i];
-        let d = p.length();
-        scratch.dist_m[i] = d;
-        match lens.project(p) {
-            Some(px) if d >= params.near_m && px.is_finite() => {
-                scratch.screen_px[i] = px;
-                scratch.ok[i] = true;
-            }
-            _ => scratch.ok[i] = false,
-        }
-    }
+    project_vertices(lens, params, &vertices_in_cam_m[..n], scratch);
     if params.smooth {
-        let nrm = &mut scratch.normals[..n];
-        nrm.fill(Vec3::ZERO);
-        for f in faces {
-            let (i0, i1, i2) = (f[0] as usize, f[1] as usize, f[2] as usize);
-            if i0 >= n || i1 >= n || i2 >= n {
-                continue;
-            }
-            let (p0, p1, p2) = (
-                vertices_in_cam_m[i0],
-                vertices_in_cam_m[i1],
-                vertices_in_cam_m[i2],
-            );
-            let fn_ = (p1 - p0).cross(p2 - p0);
-            nrm[i0] += fn_;
-            nrm[i1] += fn_;
-            nrm[i2] += fn_;
-        }
-        for i in 0..n {
-            let un = nrm[i].normalize_or_zero();
-            let s = light.shade(un);
-            let sp = light.specular(un, -vertices_in_cam_m[i].normalize_or_zero());
-            let a = albedo[i];
-            scratch.lit[i] = [
-                a[0] * s[0] + sp[0],
-                a[1] * s[1] + sp[1],
-                a[2] * s[2] + sp[2],
-            ];
-        }
+        smooth_shading(&vertices_in_cam_m[..n], &albedo[..n], faces, light, scratch);
     }
     let (w, h) = (canvas.width as i32, canvas.height as i32);
     for f in faces {
@@ -361,6 +323,56 @@ pub fn draw_mesh<P: Projector + ?Sized>(
         }
     }
     st
+}
+
+/// Each vertex's distance and pixel; `ok` where it projects and is not nearer than
+/// `params.near_m`.
+fn project_vertices<P: Projector + ?Sized>(lens: &P, params: &RasterParams, vertices_in_cam_m: &[Vec3], scratch: &mut MeshScratch) {
+    for (i, &p) in vertices_in_cam_m.iter().enumerate() {
+        let d = p.length();
+        scratch.dist_m[i] = d;
+        match lens.project(p) {
+            Some(px) if d >= params.near_m && px.is_finite() => {
+                scratch.screen_px[i] = px;
+                scratch.ok[i] = true;
+            }
+            _ => scratch.ok[i] = false,
+        }
+    }
+}
+
+/// Gouraud shading: per-vertex normals (area-weighted face normals) lit and stored in
+/// `scratch.lit`.
+fn smooth_shading(vertices_in_cam_m: &[Vec3], albedo: &[[f32; 3]], faces: &[[u32; 3]], light: &Light, scratch: &mut MeshScratch) {
+    let n = vertices_in_cam_m.len();
+    let nrm = &mut scratch.normals[..n];
+    nrm.fill(Vec3::ZERO);
+    for f in faces {
+        let (i0, i1, i2) = (f[0] as usize, f[1] as usize, f[2] as usize);
+        if i0 >= n || i1 >= n || i2 >= n {
+            continue;
+        }
+        let (p0, p1, p2) = (
+            vertices_in_cam_m[i0],
+            vertices_in_cam_m[i1],
+            vertices_in_cam_m[i2],
+        );
+        let fn_ = (p1 - p0).cross(p2 - p0);
+        nrm[i0] += fn_;
+        nrm[i1] += fn_;
+        nrm[i2] += fn_;
+    }
+    for i in 0..n {
+        let un = nrm[i].normalize_or_zero();
+        let s = light.shade(un);
+        let sp = light.specular(un, -vertices_in_cam_m[i].normalize_or_zero());
+        let a = albedo[i];
+        scratch.lit[i] = [
+            a[0] * s[0] + sp[0],
+            a[1] * s[1] + sp[1],
+            a[2] * s[2] + sp[2],
+        ];
+    }
 }
 
 /// Twice the signed area of `(a, b, p)`; positive when `p` is to the left of `a -> b`
