@@ -168,18 +168,7 @@ fn run() -> Result<()> {
     };
     let layout = source.layout();
     let (pipeline, report) = startup::build_pipeline(&cfg, layout, recorded_calib.as_deref(), &mut link, &mut early)?;
-    eprintln!(
-        "fish2meshd: {} -> model {} ({}, id {:016x}, {}x{}, graph: {}), tables {}, ready in {:.0} ms",
-        source.describe(),
-        cfg.model.display(),
-        report.meta_variant,
-        report.model_id,
-        report.input_hw.1,
-        report.input_hw.0,
-        report.graph_from.describe(),
-        report.tables_from,
-        report.load_ms
-    );
+    eprintln!("fish2meshd: {} -> {}", source.describe(), report.summary(&cfg.model));
     if let Some(w) = report.graph_from.warning() {
         eprintln!("fish2meshd: WARNING: {w}");
     }

@@ -140,7 +140,6 @@ pub fn open_source(
     let source: Box<dyn FrameSource> = match &cfg.source {
         SourceSpec::Recording { path } => {
             let s = RecordingSource::open(path.clone(), cfg.pace, looping)
-                .map_err(anyhow::Error::msg)
                 .context("opening the recording source")?;
             recorded_calib = Some(s.calibration_toml().to_string());
             Box::new(s)
@@ -164,8 +163,9 @@ pub fn open_source(
                 match V4lSource::open(device.clone(), req) {
                     Ok(s) => break Box::new(s),
                     Err(e) => {
-                        // ENOENT when there is no device node; otherwise the state says it.
-                        let code = if device.exists() { 0 } else { 2 };
+                        // The errno (ENOENT when there is no device node); 0 when the
+                        // device is there but unusable (the message says why).
+                        let code = e.errno().map_or(0, |n| n.clamp(0, i32::from(u16::MAX)) as u16);
                         eprintln!("fish2meshd: {e}; retrying in {backoff:?}");
                         let until = Instant::now() + backoff;
                         while Instant::now() < until {

@@ -85,7 +85,7 @@ fn shipped_model_runs_on_the_tables_in_flash() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "fish2meshd failed: {stderr}");
-    assert!(stderr.contains("tables built in (from models/edge/tables)"), "{stderr}");
+    assert!(stderr.contains("tables: built in (from models/edge/tables)"), "{stderr}");
     let r = drain(&mut rx, |r| r.poses.len() >= 3, Duration::from_secs(5));
     assert_eq!(r.poses.len(), 3, "{stderr}");
 }

@@ -47,6 +47,87 @@ pub struct Frame<'a> {
 }
 
 /// What [`FrameSource::next_frame`] did.
+/// Why a frame source could not be opened or reopened. Every variant names the device or
+/// recording; `errno` gives the OS error where there is one (the daemon reports it in its
+/// `NoCamera` status).
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// A V4L2 call (or opening the node) failed.
+    #[error("{}: {what}: {source}", device.display())]
+    Device {
+        /// The device node.
+        device: PathBuf,
+        /// The call: `cannot open`, `VIDIOC_QUERYCAP`, `VIDIOC_S_FMT`, ...
+        what: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The node is not a single-planar video capture device.
+    #[error("{} ({card}): not a single-planar video capture device", device.display())]
+    NotCapture {
+        /// The device node.
+        device: PathBuf,
+        /// The driver's card name.
+        card: String,
+    },
+    /// The driver gave another format or size than asked (`found` vs `asked`).
+    #[error("{}: asked for {asked}, the driver gave {found}", device.display())]
+    Format {
+        /// The device node.
+        device: PathBuf,
+        /// Format and size asked for.
+        asked: String,
+        /// What the driver set.
+        found: String,
+    },
+    /// The layout the driver reports cannot hold a frame.
+    #[error("{}: {source}", device.display())]
+    Layout {
+        /// The device node.
+        device: PathBuf,
+        /// Why.
+        #[source]
+        source: crate::frame::LayoutError,
+    },
+    /// A camera came back after an unplug with another format or size.
+    #[error("{}: came back as {found}, expected {expected}", device.display())]
+    Changed {
+        /// The device node.
+        device: PathBuf,
+        /// Format and size now.
+        found: String,
+        /// Format and size before.
+        expected: String,
+    },
+    /// A recording source with nothing in it.
+    #[error("{}: the recording has no frames", path.display())]
+    EmptyRecording {
+        /// The recording.
+        path: PathBuf,
+    },
+    /// The recording could not be opened.
+    #[error(transparent)]
+    Recording(#[from] crate::recording::OpenError),
+    /// Its first frame's record could not be read.
+    #[error(transparent)]
+    RecordingFrame(#[from] crate::recording::FrameError),
+}
+
+impl CaptureError {
+    /// The OS error number behind it, if any (ENOENT: no device node).
+    pub fn errno(&self) -> Option<i32> {
+        match self {
+            CaptureError::Device { source, .. } => source.raw_os_error(),
+            _ => None,
+        }
+    }
+}
+
+fn shape(l: &FrameLayout) -> String {
+    format!("{} {}x{}", l.pixel_format, l.width_px, l.height_px)
+}
+
 #[derive(Debug)]
 pub enum SourceEvent {
     /// A frame went to the callback.
@@ -64,7 +145,7 @@ pub trait FrameSource: Send {
     fn layout(&self) -> FrameLayout;
     fn next_frame(&mut self, f: &mut dyn FnMut(Frame<'_>)) -> SourceEvent;
     /// Try to reopen after [`SourceEvent::Lost`]; `Err` says why it is not back yet.
-    fn reopen(&mut self) -> Result<(), String>;
+    fn reopen(&mut self) -> Result<(), CaptureError>;
     fn stats(&self) -> SourceStats;
 }
 
@@ -114,12 +195,12 @@ pub struct RecordingSource {
 }
 
 impl RecordingSource {
-    pub fn open(path: PathBuf, paced: bool, looping: bool) -> Result<Self, String> {
-        let mut reader = Reader::open(&path).map_err(|e| e.to_string())?;
+    pub fn open(path: PathBuf, paced: bool, looping: bool) -> Result<Self, CaptureError> {
+        let mut reader = Reader::open(&path)?;
         if reader.frame_count() == 0 {
-            return Err(format!("{}: the recording has no frames", path.display()));
+            return Err(CaptureError::EmptyRecording { path });
         }
-        let meta = reader.read_meta(0).map_err(|e| e.to_string())?;
+        let meta = reader.read_meta(0)?;
         let layout = meta.layout;
         Ok(RecordingSource {
             reader,
@@ -212,8 +293,8 @@ impl FrameSource for RecordingSource {
         SourceEvent::Frame
     }
 
-    fn reopen(&mut self) -> Result<(), String> {
-        let reader = Reader::open(&self.path).map_err(|e| e.to_string())?;
+    fn reopen(&mut self) -> Result<(), CaptureError> {
+        let reader = Reader::open(&self.path)?;
         self.reader = reader;
         self.stats.reopens += 1;
         Ok(())
@@ -265,51 +346,37 @@ pub struct V4lSource {
     layout: FrameLayout,
 }
 
-fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, String> {
+fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, CaptureError> {
     use v4l::video::Capture;
-    let dev = v4l::Device::with_path(device)
-        .map_err(|e| format!("{}: cannot open: {e}", device.display()))?;
-    let caps = dev
-        .query_caps()
-        .map_err(|e| format!("{}: VIDIOC_QUERYCAP: {e}", device.display()))?;
+    let call = |what: &str| {
+        let what = what.to_string();
+        move |source| CaptureError::Device { device: device.clone(), what, source }
+    };
+    let dev = v4l::Device::with_path(device).map_err(call("cannot open"))?;
+    let caps = dev.query_caps().map_err(call("VIDIOC_QUERYCAP"))?;
     if !caps.capabilities.contains(v4l::capability::Flags::VIDEO_CAPTURE) {
-        return Err(format!(
-            "{} ({}): not a single-planar video capture device",
-            device.display(),
-            caps.card
-        ));
+        return Err(CaptureError::NotCapture { device: device.clone(), card: caps.card });
     }
-    let mut fmt = dev
-        .format()
-        .map_err(|e| format!("{}: VIDIOC_G_FMT: {e}", device.display()))?;
+    let mut fmt = dev.format().map_err(call("VIDIOC_G_FMT"))?;
     fmt.width = req.width_px;
     fmt.height = req.height_px;
     fmt.fourcc = fourcc_of(req.pixel_format);
     // Let the driver pick its stride: G_FMT's bytesperline belongs to the previous size
     // (a driver may keep a larger one as line padding, e.g. vivid after scaling).
     fmt.stride = 0;
-    let fmt = dev
-        .set_format(&fmt)
-        .map_err(|e| format!("{}: VIDIOC_S_FMT: {e}", device.display()))?;
+    let fmt = dev.set_format(&fmt).map_err(call("VIDIOC_S_FMT"))?;
     if fmt.fourcc != fourcc_of(req.pixel_format)
         || fmt.width != req.width_px
         || fmt.height != req.height_px
     {
-        return Err(format!(
-            "{}: asked for {} {}x{}, the driver gave {} {}x{}",
-            device.display(),
-            req.pixel_format,
-            req.width_px,
-            req.height_px,
-            fmt.fourcc,
-            fmt.width,
-            fmt.height
-        ));
+        return Err(CaptureError::Format {
+            device: device.clone(),
+            asked: format!("{} {}x{}", req.pixel_format, req.width_px, req.height_px),
+            found: format!("{} {}x{}", fmt.fourcc, fmt.width, fmt.height),
+        });
     }
     let params = v4l::video::capture::Parameters::with_fps(req.fps);
-    let got = dev
-        .set_params(&params)
-        .map_err(|e| format!("{}: VIDIOC_S_PARM ({} fps): {e}", device.display(), req.fps))?;
+    let got = dev.set_params(&params).map_err(call(&format!("VIDIOC_S_PARM ({} fps)", req.fps)))?;
     let fps_read_back = if got.interval.numerator > 0 {
         got.interval.denominator as f64 / got.interval.numerator as f64
     } else {
@@ -318,10 +385,9 @@ fn open_camera(device: &PathBuf, req: &CameraRequest) -> Result<Open, String> {
     let stride_bytes = if req.pixel_format == PixelFormat::Mjpeg { 0 } else { fmt.stride };
     let layout = FrameLayout { pixel_format: req.pixel_format, width_px: fmt.width, height_px: fmt.height, stride_bytes };
     let min = usize::try_from(layout.min_payload_len()).unwrap_or(usize::MAX);
-    layout.check(min).map_err(|e| format!("{}: {e}", device.display()))?;
-    let mut stream =
-        v4l::io::mmap::Stream::with_buffers(&dev, v4l::buffer::Type::VideoCapture, req.buffers)
-            .map_err(|e| format!("{}: VIDIOC_REQBUFS/mmap: {e}", device.display()))?;
+    layout.check(min).map_err(|source| CaptureError::Layout { device: device.clone(), source })?;
+    let mut stream = v4l::io::mmap::Stream::with_buffers(&dev, v4l::buffer::Type::VideoCapture, req.buffers)
+        .map_err(call("VIDIOC_REQBUFS/mmap"))?;
     stream.set_timeout(req.timeout);
     Ok(Open { stream, layout, fps_read_back })
 }
@@ -332,7 +398,7 @@ impl V4lSource {
         self.open.as_ref().map_or(0.0, |o| o.fps_read_back)
     }
 
-    pub fn open(device: PathBuf, request: CameraRequest) -> Result<Self, String> {
+    pub fn open(device: PathBuf, request: CameraRequest) -> Result<Self, CaptureError> {
         let open = open_camera(&device, &request)?;
         let layout = open.layout;
         eprintln!(
@@ -429,20 +495,11 @@ impl FrameSource for V4lSource {
         SourceEvent::Frame
     }
 
-    fn reopen(&mut self) -> Result<(), String> {
+    fn reopen(&mut self) -> Result<(), CaptureError> {
         self.open = None;
         let open = open_camera(&self.device, &self.request)?;
         if open.layout != self.layout {
-            return Err(format!(
-                "{}: came back as {} {}x{}, expected {} {}x{}",
-                self.device.display(),
-                open.layout.pixel_format,
-                open.layout.width_px,
-                open.layout.height_px,
-                self.layout.pixel_format,
-                self.layout.width_px,
-                self.layout.height_px
-            ));
+            return Err(CaptureError::Changed { device: self.device.clone(), found: shape(&open.layout), expected: shape(&self.layout) });
         }
         self.open = Some(open);
         self.last_seq = None;

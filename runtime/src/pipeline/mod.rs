@@ -488,6 +488,24 @@ pub struct BuildReport {
     pub load_ms: f64,
 }
 
+impl BuildReport {
+    /// The one line the tools and the daemon print when the pipeline is ready: the model,
+    /// its variant and id, input size, where its graph and tables came from, load time.
+    pub fn summary(&self, model: &Path) -> String {
+        format!(
+            "model {} ({}, id {:016x}, input {}x{}, graph: {}), tables: {}, ready in {:.0} ms",
+            model.display(),
+            self.meta_variant,
+            self.model_id,
+            self.input_hw.1,
+            self.input_hw.0,
+            self.graph_from.describe(),
+            self.tables_from,
+            self.load_ms
+        )
+    }
+}
+
 /// Check a remap and an EPE table (from `origin`) against the calibration and the model;
 /// the EPE comes back as the tensor the engine takes.
 fn checked_tables<'a>(

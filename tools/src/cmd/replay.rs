@@ -182,17 +182,7 @@ fn open(a: &Args) -> Result<(Reader, u32, f2m_runtime::frame::FrameLayout, f2m_r
     )?;
     let pipeline = built.pipeline;
     let report = built.report;
-    println!(
-        "model {} ({}, id {:016x}, input {}x{}, graph: {}), tables: {}, ready in {:.0} ms",
-        model.display(),
-        report.meta_variant,
-        report.model_id,
-        report.input_hw.1,
-        report.input_hw.0,
-        report.graph_from.describe(),
-        report.tables_from,
-        report.load_ms
-    );
+    println!("{}", report.summary(&model));
     if let Some(w) = report.graph_from.warning() {
         eprintln!("warning: {w}");
     }

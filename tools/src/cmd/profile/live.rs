@@ -19,7 +19,7 @@ pub(super) fn run_live(a: &Args, device: PathBuf) -> Result<()> {
         buffers: 4,
         timeout: std::time::Duration::from_secs(1),
     };
-    let mut source = V4lSource::open(device.clone(), request).map_err(anyhow::Error::msg)?;
+    let mut source = V4lSource::open(device.clone(), request)?;
     let layout = source.layout();
     let fps = if source.fps() > 0.0 { source.fps() } else { f64::from(a.fps) };
     let period_us = (1e6 / fps).round() as u64;

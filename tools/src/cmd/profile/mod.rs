@@ -269,17 +269,7 @@ fn build_runs(a: &Args, calib: &Calibration, calib_name: &str, layout: FrameLayo
     for m in &models {
         let built = session::build_pipeline(m, &body, a.pipe.tables.as_deref(), calib.clone(), calib_name, layout, &a.pipe)?;
         let r = built.report;
-        println!(
-            "model {} ({}, id {:016x}, input {}x{}, graph: {}), tables: {}, ready in {:.0} ms",
-            m.display(),
-            r.meta_variant,
-            r.model_id,
-            r.input_hw.1,
-            r.input_hw.0,
-            r.graph_from.describe(),
-            r.tables_from,
-            r.load_ms
-        );
+        println!("{}", r.summary(m));
         if let Some(w) = r.graph_from.warning() {
             eprintln!("warning: {w}");
         }
