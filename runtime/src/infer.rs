@@ -157,6 +157,17 @@ pub struct Shapes {
     pub epe: Option<(usize, usize)>,
 }
 
+impl Shapes {
+    /// The shapes a model's metadata states (`epe` for `sphere` and `learned2d` graphs).
+    pub fn of(meta: &crate::model::meta::ModelMeta) -> Shapes {
+        Shapes {
+            input_h: meta.input_h as usize,
+            input_w: meta.input_w as usize,
+            epe: meta.has_epe_input().then(|| (meta.tokens(), meta.epe_dim as usize)),
+        }
+    }
+}
+
 /// Whether [`Engine::load_compiled`] used the compiled graph.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum CompiledUse {

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use f2m_runtime::infer::{compile, compiled_path, CompiledUse, Engine};
+use f2m_runtime::infer::{compile, compiled_path, CompiledUse, Engine, Shapes};
 use f2m_runtime::model::meta::ModelMeta;
 use f2m_runtime::pipeline::Pose;
 use f2m_tests::pipeline::REPLAY_RECORDING as RECORDING;
@@ -18,14 +18,6 @@ fn staged(name: &str, fixture: &str) -> PathBuf {
     let to = d.join(Path::new(fixture).file_name().unwrap());
     std::fs::copy(f2m_tests::workspace_root().join(fixture), &to).unwrap();
     to
-}
-
-fn shapes(meta: &ModelMeta) -> f2m_runtime::infer::Shapes {
-    f2m_runtime::infer::Shapes {
-        input_h: meta.input_h as usize,
-        input_w: meta.input_w as usize,
-        epe: meta.has_epe_input().then(|| (meta.tokens(), meta.epe_dim as usize)),
-    }
 }
 
 /// Every pose of the replay recording through `model`, and where the graph came from.
@@ -51,7 +43,7 @@ fn poses(model: &Path, use_compiled: bool) -> (Vec<[f32; 72]>, CompiledUse) {
 fn the_compiled_graph_is_used_and_gives_the_same_poses_bit_for_bit() {
     let model = staged("same", "tests/fixtures/replay_linear_err.onnx");
     let meta = ModelMeta::from_onnx(&model).unwrap();
-    compile(&model, shapes(&meta), meta.model_id, &compiled_path(&model)).unwrap();
+    compile(&model, Shapes::of(&meta), meta.model_id, &compiled_path(&model)).unwrap();
     assert!(compiled_path(&model).is_file() && !compiled_path(&model).with_extension("tar.partial").exists());
     let (fast, used) = poses(&model, true);
     assert_eq!(used, CompiledUse::Used(compiled_path(&model)));
@@ -62,8 +54,8 @@ fn the_compiled_graph_is_used_and_gives_the_same_poses_bit_for_bit() {
         assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "frame {i}: {a:?} vs {b:?}");
     }
     // The engine's optional outputs survive the round trip too.
-    let (mut e, _) = Engine::load_compiled(&model, shapes(&meta), meta.model_id).unwrap();
-    if let Some((t, c)) = shapes(&meta).epe {
+    let (mut e, _) = Engine::load_compiled(&model, Shapes::of(&meta), meta.model_id).unwrap();
+    if let Some((t, c)) = Shapes::of(&meta).epe {
         e.set_epe(&vec![0.1; t * c]).unwrap();
     }
     let mut p = vec![0f32; e.n_params()];
@@ -77,7 +69,7 @@ fn a_compiled_graph_of_another_model_is_passed_over_with_the_reason() {
     let model = staged("other", "tests/fixtures/replay_linear_err.onnx");
     let meta = ModelMeta::from_onnx(&model).unwrap();
     // Compiled from this graph but tagged with another model id (as after a re-export).
-    compile(&model, shapes(&meta), meta.model_id ^ 1, &compiled_path(&model)).unwrap();
+    compile(&model, Shapes::of(&meta), meta.model_id ^ 1, &compiled_path(&model)).unwrap();
     let (_, used) = poses(&model, true);
     match &used {
         CompiledUse::Stale { path, why } => {
@@ -100,6 +92,6 @@ fn the_shipped_compiled_graph_matches_the_shipped_model() {
     // re-shipped; a stale one would silently cost the cold start its saving.
     let model = f2m_tests::models("edge/edge_f32.onnx");
     let meta = ModelMeta::from_onnx(&model).unwrap();
-    let (_, used) = Engine::load_compiled(&model, shapes(&meta), meta.model_id).unwrap();
+    let (_, used) = Engine::load_compiled(&model, Shapes::of(&meta), meta.model_id).unwrap();
     assert_eq!(used, CompiledUse::Used(compiled_path(&model)), "run `f2m compile {}`", model.display());
 }

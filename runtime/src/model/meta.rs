@@ -227,93 +227,57 @@ fn shape_str(s: &[Option<i64>]) -> String {
 /// the first 8 bytes, big endian.
 fn graph_digest(input_id: u64, graph: &pb::GraphProto) -> u64 {
     use sha2::{Digest, Sha256};
+    /// A count, then each item hashed by `f`.
+    fn list<T>(h: &mut Sha256, items: &[T], mut f: impl FnMut(&mut Sha256, &T)) {
+        h.update((items.len() as u64).to_le_bytes());
+        for x in items {
+            f(h, x);
+        }
+    }
     fn text(h: &mut Sha256, s: &[u8]) {
         h.update((s.len() as u64).to_le_bytes());
         h.update(s);
     }
     fn tensor(h: &mut Sha256, t: &pb::TensorProto) {
         text(h, t.name.as_bytes());
-        h.update((t.dims.len() as u64).to_le_bytes());
-        for d in &t.dims {
-            h.update(d.to_le_bytes());
-        }
+        list(h, &t.dims, |h, d| h.update(d.to_le_bytes()));
         h.update(t.data_type.to_le_bytes());
         text(h, &t.raw_data);
-        h.update((t.float_data.len() as u64).to_le_bytes());
-        for x in &t.float_data {
-            h.update(x.to_le_bytes());
-        }
-        h.update((t.int32_data.len() as u64).to_le_bytes());
-        for x in &t.int32_data {
-            h.update(x.to_le_bytes());
-        }
-        h.update((t.int64_data.len() as u64).to_le_bytes());
-        for x in &t.int64_data {
-            h.update(x.to_le_bytes());
-        }
-        h.update((t.double_data.len() as u64).to_le_bytes());
-        for x in &t.double_data {
-            h.update(x.to_le_bytes());
-        }
-        h.update((t.uint64_data.len() as u64).to_le_bytes());
-        for x in &t.uint64_data {
-            h.update(x.to_le_bytes());
-        }
-        h.update((t.string_data.len() as u64).to_le_bytes());
-        for x in &t.string_data {
-            text(h, x);
-        }
+        list(h, &t.float_data, |h, x| h.update(x.to_le_bytes()));
+        list(h, &t.int32_data, |h, x| h.update(x.to_le_bytes()));
+        list(h, &t.int64_data, |h, x| h.update(x.to_le_bytes()));
+        list(h, &t.double_data, |h, x| h.update(x.to_le_bytes()));
+        list(h, &t.uint64_data, |h, x| h.update(x.to_le_bytes()));
+        list(h, &t.string_data, |h, x| text(h, x));
     }
     let mut h = Sha256::new();
     h.update(b"f2m.model.v2\0");
     h.update(input_id.to_le_bytes());
-    h.update((graph.initializer.len() as u64).to_le_bytes());
-    for t in &graph.initializer {
-        tensor(&mut h, t);
-    }
-    h.update((graph.node.len() as u64).to_le_bytes());
-    for n in &graph.node {
-        text(&mut h, n.op_type.as_bytes());
-        text(&mut h, n.domain.as_bytes());
-        text(&mut h, n.name.as_bytes());
-        h.update((n.input.len() as u64).to_le_bytes());
-        for i in &n.input {
-            text(&mut h, i.as_bytes());
-        }
-        h.update((n.output.len() as u64).to_le_bytes());
-        for o in &n.output {
-            text(&mut h, o.as_bytes());
-        }
-        h.update((n.attribute.len() as u64).to_le_bytes());
-        for a in &n.attribute {
-            text(&mut h, a.name.as_bytes());
+    list(&mut h, &graph.initializer, tensor);
+    list(&mut h, &graph.node, |h, n| {
+        text(h, n.op_type.as_bytes());
+        text(h, n.domain.as_bytes());
+        text(h, n.name.as_bytes());
+        list(h, &n.input, |h, i| text(h, i.as_bytes()));
+        list(h, &n.output, |h, o| text(h, o.as_bytes()));
+        list(h, &n.attribute, |h, a| {
+            text(h, a.name.as_bytes());
             h.update(a.f.to_le_bytes());
             h.update(a.i.to_le_bytes());
-            text(&mut h, &a.s);
-            h.update((a.floats.len() as u64).to_le_bytes());
-            for x in &a.floats {
-                h.update(x.to_le_bytes());
+            text(h, &a.s);
+            list(h, &a.floats, |h, x| h.update(x.to_le_bytes()));
+            list(h, &a.ints, |h, x| h.update(x.to_le_bytes()));
+            list(h, &a.strings, |h, x| text(h, x));
+            match &a.t {
+                Some(t) => {
+                    h.update([1]);
+                    tensor(h, t);
+                }
+                None => h.update([0]),
             }
-            h.update((a.ints.len() as u64).to_le_bytes());
-            for x in &a.ints {
-                h.update(x.to_le_bytes());
-            }
-            h.update((a.strings.len() as u64).to_le_bytes());
-            for x in &a.strings {
-                text(&mut h, x);
-            }
-            if let Some(t) = &a.t {
-                h.update([1]);
-                tensor(&mut h, t);
-            } else {
-                h.update([0]);
-            }
-            h.update((a.tensors.len() as u64).to_le_bytes());
-            for t in &a.tensors {
-                tensor(&mut h, t);
-            }
-        }
-    }
+            list(h, &a.tensors, tensor);
+        });
+    });
     let d = h.finalize();
     u64::from_be_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
 }

@@ -24,15 +24,6 @@ pub struct Args {
     pub rtol: f32,
 }
 
-/// The engine shapes a model's metadata asks for.
-pub fn shapes_of(meta: &ModelMeta) -> Shapes {
-    Shapes {
-        input_h: meta.input_h as usize,
-        input_w: meta.input_w as usize,
-        epe: meta.has_epe_input().then(|| (meta.tokens(), meta.epe_dim as usize)),
-    }
-}
-
 /// A deterministic input in the normalised range (and the model's own EPE rows).
 fn fill(engine: &mut Engine, meta: &ModelMeta) -> anyhow::Result<()> {
     let mut x = 0x2545_f491_u32;
@@ -66,7 +57,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             bail!("{}: expected an ONNX graph (.onnx)", model.display());
         }
         let meta = ModelMeta::from_onnx(model)?;
-        let shapes = shapes_of(&meta);
+        let shapes = Shapes::of(&meta);
         let out = compiled_path(model);
         let t0 = Instant::now();
         compile(model, shapes, meta.model_id, &out)?;
