@@ -1,0 +1,2 @@
+// Empty: here only so that `[build-dependencies]` (a feature pin, Cargo.toml) applies.
+fn main() {}
