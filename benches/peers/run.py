@@ -299,9 +299,11 @@ def cargo_lock_version(crate: str) -> str:
 
 
 class Worker:
-    def __init__(self, exe: Path, npz: Path, graphs: dict[str, Path], threads: int = 1):
+    def __init__(self, exe: Path, npz: Path, graphs: dict[str, Path], threads: int = 1,
+                 tract_only: dict[str, Path] | None = None):
         cmd = ([str(exe), "--serve", "--inputs", str(npz), "--threads", str(threads)]
-               + [f"{k}={v}" for k, v in graphs.items()])
+               + [f"{k}={v}" for k, v in graphs.items()]
+               + (["--tract-only"] + [f"{k}={v}" for k, v in tract_only.items()] if tract_only else []))
         self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.load_ms = {}
         while True:
@@ -508,8 +510,9 @@ def main(argv=None):
 
     notes = []
     engines: dict[str, object] = {}
-    worker = Worker(exe, npz, {"f32": f32_path, "int8": int8_path}, a.threads)
+    worker = Worker(exe, npz, {"f32": f32_path, "int8": int8_path}, a.threads, {"f32t": f32_path})
     engines["tract f32"] = tract_engine(worker, "f32")
+    engines["tract f32, tract's ops"] = tract_engine(worker, "f32t")
     engines["tract int8"] = tract_engine(worker, "int8")
     engines["onnxruntime f32"] = ort_engine(ort_session(f32_path, a.threads), image, epe)
     try:
@@ -520,9 +523,11 @@ def main(argv=None):
         notes.append(f"onnxruntime could not run `{a.int8}`: {e}")
     engines["PyTorch f32 (eager)"] = torch_engine(tmodel, image, epe)
     names = list(engines)
-    graph_of = {"tract f32": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
+    graph_of = {"tract f32": a.f32, "tract f32, tract's ops": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
                 "onnxruntime int8": a.int8, "PyTorch f32 (eager)": "model.py, same weights"}
-    form_of = {"tract f32": "ONNX f32, tract-optimised at load", "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised",
+    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's row ops",
+               "tract f32, tract's ops": "ONNX f32, tract-optimised at load (tract's softmax, LayerNorm)",
+               "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised + the runtime's row ops",
                "onnxruntime f32": "ONNX f32, ORT_ENABLE_ALL", "onnxruntime int8": "ONNX int8, ORT_ENABLE_ALL",
                "PyTorch f32 (eager)": "eager module"}
 
@@ -649,6 +654,10 @@ def main(argv=None):
         oi = st["onnxruntime int8"]["median"]
         line += (f"; tract int8 / onnxruntime int8 = **{ti / oi:.2f}**; onnxruntime int8 / onnxruntime f32 = "
                  f"{oi / of:.2f}")
+    tt = st["tract f32, tract's ops"]["median"]
+    line += (f". With tract's own softmax and LayerNorm (the graph form before `f2m_runtime::infer::accelerate`): "
+             f"tract f32 / onnxruntime f32 = {tt / of:.2f}; the runtime's row ops take tract f32 from {tt:.2f} to "
+             f"{tf:.2f} ms ({tt / tf:.2f}x)")
     line += (f". tract int8 / tract f32 = {ti / tf:.2f}. PyTorch eager / tract f32 = "
              f"{st['PyTorch f32 (eager)']['median'] / tf:.2f}. By minimum: tract f32 / onnxruntime f32 = "
              f"{st['tract f32']['min'] / st['onnxruntime f32']['min']:.2f}, by CPU time: "

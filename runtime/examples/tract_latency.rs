@@ -4,7 +4,14 @@
 //! ```text
 //! cargo run --release -p f2m-runtime --example tract_latency -- <model.onnx>... \
 //!     [--runs 200] [--warmup 20] [--check inputs_outputs.npz] [--rtol 1e-4] [--profile] [--kernels] [--threads 1]
+//!     [--tract-only]
 //! ```
+//!
+//! The plan gets the runtime's short-row softmax and LayerNorm
+//! ([`f2m_runtime::infer::accelerate`]) as the runtime's `Engine` does; `--tract-only`
+//! leaves tract's own ops in (the comparison). `F2M_PROFILE_NODES=1` makes `--profile`
+//! list nodes one by one (with their op info) instead of op kinds, `F2M_PROFILE_TOP=N`
+//! how many rows it prints (15).
 //!
 //! For each graph it prints one line: load+optimise time, median, p99 and min of `runs`
 //! timed runs (wall ms) and the process CPU time per run (robust to other load). `--check` reads `image`, `epe` (inputs) and `params` (the reference
@@ -25,13 +32,14 @@
 //! `multithread-mm`, as `Engine::set_threads`); the CPU column then sums every thread.
 //!
 //! ```text
-//! tract_latency --serve --inputs <inputs.npz> [--threads N] <name>=<model.onnx>...
+//! tract_latency --serve --inputs <inputs.npz> [--threads N] [--tract-only | --runtime-ops] <name>=<model.onnx>...
 //! ```
 //!
 //! Serve mode is the tract side of the peer benchmark (`benches/peers/run.py`): it loads
 //! every graph through the runtime's own [`f2m_runtime::infer::Engine`] (shapes pinned,
-//! optimised, one state reused, EPE set once; `--threads N` applies to the graphs named
-//! after it, [`Engine::set_threads`](f2m_runtime::infer::Engine::set_threads)), reads `image` `[K, 1, 3, H, W]` (or
+//! optimised, one state reused, EPE set once; `--threads N` and `--tract-only` (tract's
+//! own softmax and LayerNorm, [`RowOps::Tract`](f2m_runtime::infer::RowOps::Tract)) apply to the graphs named
+//! after them, [`Engine::set_threads`](f2m_runtime::infer::Engine::set_threads)), reads `image` `[K, 1, 3, H, W]` (or
 //! `[K, 3, H, W]`) and `epe` `[1, T, C]` from the npz, prints `ready <name> <load_ms>` per
 //! graph and then `ready`, and answers one line per command on stdin:
 //!
@@ -59,10 +67,11 @@ struct Args {
     kernels: bool,
     threads: usize,
     phases: bool,
+    tract_only: bool,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false, threads: 1, phases: false };
+    let mut a = Args { models: Vec::new(), runs: 200, warmup: 20, check: None, rtol: 1e-4, profile: false, kernels: false, threads: 1, phases: false, tract_only: false };
     let mut it = std::env::args().skip(1);
     while let Some(s) = it.next() {
         match s.as_str() {
@@ -76,6 +85,7 @@ fn parse_args() -> Result<Args> {
             }
             "--rtol" => a.rtol = it.next().context("--rtol: expected a number")?.parse()?,
             "--phases" => a.phases = true,
+            "--tract-only" => a.tract_only = true,
             "--threads" => a.threads = it.next().context("--threads: expected a count")?.parse()?,
             "-h" | "--help" => {
                 println!("usage: tract_latency <model.onnx>... [--runs N] [--warmup N] [--check npz] [--rtol R]");
@@ -152,7 +162,9 @@ fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize, ker
             let t = Instant::now();
             let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
             let mut key = node.op().name().to_string();
-            if kernels {
+            if std::env::var_os("F2M_PROFILE_NODES").is_some() {
+                key = format!("{key} {} {}", node.name, node.op().info().unwrap_or_default().join("; "));
+            } else if kernels {
                 // OptMatMul's info names its kernel: "Mult: m:.. k:.. n:.. with [kernel]".
                 let info = node.op().info().unwrap_or_default();
                 if let Some(k) = info.iter().find_map(|l| l.split_once(" with [").map(|(_, k)| k.trim_end_matches(']').to_string())) {
@@ -168,7 +180,7 @@ fn profile(state: &mut TypedSimpleState, inputs: &TVec<TValue>, runs: usize, ker
     let total: f64 = by_op.values().map(|v| v.0).sum();
     let mut rows: Vec<_> = by_op.into_iter().collect();
     rows.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
-    for (op, (ms, n)) in rows.iter().take(15) {
+    for (op, (ms, n)) in rows.iter().take(std::env::var("F2M_PROFILE_TOP").ok().and_then(|v| v.parse().ok()).unwrap_or(15)) {
         println!("  {op:36} {:7.3} ms/run {:5.1} %  ({} nodes)", ms / runs as f64, 100.0 * ms / total, n / runs);
     }
     Ok(())
@@ -279,11 +291,16 @@ fn main() -> Result<()> {
     let mut failed = false;
     for path in &a.models {
         let t0 = Instant::now();
-        let model = tract_onnx::onnx()
+        let mut model = tract_onnx::onnx()
             .model_for_path(path)
             .with_context(|| format!("{}: load ONNX", path.display()))?
             .into_optimized()
             .with_context(|| format!("{}: optimise", path.display()))?;
+        if !a.tract_only {
+            // What the runtime's Engine does: the short-row softmax and LayerNorm.
+            let n = f2m_runtime::infer::accelerate(&mut model)?;
+            eprintln!("{}: {n:?}", path.display());
+        }
         let load_ms = t0.elapsed().as_secs_f64() * 1e3;
         let (inputs, reference) = match &a.check {
             Some(npz) => (
@@ -355,7 +372,7 @@ mod serve {
     use std::time::Instant;
 
     use anyhow::{bail, Context, Result};
-    use f2m_runtime::infer::{Engine, Shapes, N_PARAMS};
+    use f2m_runtime::infer::{Engine, RowOps, Shapes, N_PARAMS};
     use tract_onnx::prelude::*;
     use tract_onnx::tract_core::ops::einsum::EinSum;
 
@@ -473,16 +490,21 @@ mod serve {
 
     pub fn main(args: Vec<String>) -> Result<()> {
         let mut inputs_path: Option<PathBuf> = None;
-        let mut models: Vec<(String, PathBuf, usize)> = Vec::new();
+        let mut models: Vec<(String, PathBuf, usize, RowOps)> = Vec::new();
         let mut threads = 1usize;
+        let mut row_ops = RowOps::Runtime;
         let mut it = args.into_iter();
         while let Some(s) = it.next() {
             if s == "--inputs" {
                 inputs_path = Some(it.next().context("--inputs: expected an npz path")?.into());
             } else if s == "--threads" {
                 threads = it.next().context("--threads: expected a count")?.parse().context("--threads")?;
+            } else if s == "--tract-only" {
+                row_ops = RowOps::Tract;
+            } else if s == "--runtime-ops" {
+                row_ops = RowOps::Runtime;
             } else if let Some((name, path)) = s.split_once('=') {
-                models.push((name.to_string(), path.into(), threads));
+                models.push((name.to_string(), path.into(), threads, row_ops));
             } else {
                 bail!("--serve: expected --inputs <npz> and <name>=<model.onnx> arguments, found {s}");
             }
@@ -493,9 +515,9 @@ mod serve {
         let stdout = std::io::stdout();
         let mut out = stdout.lock();
         let mut engines: Vec<(String, Engine)> = Vec::new();
-        for (name, path, threads) in models {
+        for (name, path, threads, row_ops) in models {
             let t0 = Instant::now();
-            let mut engine = Engine::load(&path, shapes)?;
+            let mut engine = Engine::load_with(&path, shapes, row_ops)?;
             engine.set_epe(&inputs.epe)?;
             engine.set_threads(threads)?;
             writeln!(out, "ready {name} {:.1}", t0.elapsed().as_secs_f64() * 1e3)?;

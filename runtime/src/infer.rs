@@ -23,6 +23,9 @@ use std::sync::Arc;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::prelude::*;
 
+mod rows;
+pub use rows::{accelerate, Accelerated, RowLayerNorm, RowSoftmax};
+
 /// Length of the `params` output of the `params157` form (the graph contract's constant,
 /// kept with the rest of the contract in [`crate::model::meta`]).
 pub use crate::model::meta::N_PARAMS;
@@ -290,9 +293,26 @@ fn compiled_model_id(m: &TypedModel) -> Option<u64> {
     t.cast_to_scalar::<i64>().ok().map(|v| v as u64)
 }
 
+/// Whose softmax and LayerNorm an [`Engine`] runs ([`Engine::load_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RowOps {
+    /// The runtime's ([`RowSoftmax`], [`RowLayerNorm`]): the default.
+    Runtime,
+    /// tract's own, as `into_optimized` leaves them.
+    Tract,
+}
+
 impl Engine {
-    /// Load, pin shapes, optimise, and spawn the state.
+    /// Load, pin shapes, optimise (with the runtime's short-row softmax and LayerNorm,
+    /// [`accelerate`]), and spawn the state.
     pub fn load(path: impl AsRef<Path>, shapes: Shapes) -> Result<Engine, EngineError> {
+        Self::load_with(path, shapes, RowOps::Runtime)
+    }
+
+    /// [`Engine::load`] choosing whose softmax and LayerNorm run: the runtime's
+    /// ([`RowOps::Runtime`], what every binary uses) or tract's own ([`RowOps::Tract`],
+    /// the peer benchmark's comparison).
+    pub fn load_with(path: impl AsRef<Path>, shapes: Shapes, row_ops: RowOps) -> Result<Engine, EngineError> {
         let path = path.as_ref().to_path_buf();
         let load_err = |e: TractError| EngineError::Load { path: path.clone(), source: e };
         let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
@@ -305,10 +325,10 @@ impl Engine {
             // Ours (tagged by `compile`) are decluttered already; anything else gets the
             // whole pipeline.
             let decluttered = compiled_model_id(&m).is_some();
-            return Self::from_typed(path, m, shapes, decluttered);
+            return Self::from_typed(path, m, shapes, decluttered, row_ops);
         }
         let typed = typed_from_onnx(&path, shapes)?;
-        Self::from_typed(path, typed, shapes, false)
+        Self::from_typed(path, typed, shapes, false, row_ops)
     }
 
     /// [`Engine::load`] of `onnx` through its compiled form ([`compile`],
@@ -323,7 +343,7 @@ impl Engine {
             let nnef = tract_nnef::nnef().with_onnx();
             match nnef.model_for_path(&compiled) {
                 Ok(m) if compiled_model_id(&m) == Some(model_id) && m.inputs.len() == expected_inputs => {
-                    let e = Self::from_typed(onnx.to_path_buf(), m, shapes, true)?;
+                    let e = Self::from_typed(onnx.to_path_buf(), m, shapes, true, RowOps::Runtime)?;
                     return Ok((e, CompiledUse::Used(compiled)));
                 }
                 Ok(m) => {
@@ -343,7 +363,7 @@ impl Engine {
         Ok((Self::load(onnx, shapes)?, CompiledUse::None))
     }
 
-    fn from_typed(path: PathBuf, typed: TypedModel, shapes: Shapes, decluttered: bool) -> Result<Engine, EngineError> {
+    fn from_typed(path: PathBuf, typed: TypedModel, shapes: Shapes, decluttered: bool, row_ops: RowOps) -> Result<Engine, EngineError> {
         let (h, w) = (shapes.input_h, shapes.input_w);
         let opt = |e: TractError| EngineError::Optimise { path: path.clone(), h, w, source: e };
         let outlets = typed.output_outlets().map_err(opt)?;
@@ -355,13 +375,16 @@ impl Engine {
                 .filter(|&i| i > 0)
         };
         let (aux_output, error_output) = (named(JOINTS_AUX_OUTPUT), named(ERROR_OUTPUT));
-        let optimised = if decluttered {
+        let mut optimised = if decluttered {
             let mut m = typed;
             m.optimize().map_err(opt)?;
             m
         } else {
             typed.into_optimized().map_err(opt)?
         };
+        if row_ops == RowOps::Runtime {
+            accelerate(&mut optimised).map_err(opt)?;
+        }
         let len_of = |i: usize| -> Result<usize, EngineError> {
             Ok(optimised.output_fact(i).map_err(opt)?.shape.as_concrete().map(|d| d.iter().product()).unwrap_or(0))
         };
