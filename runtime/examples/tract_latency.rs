@@ -291,14 +291,15 @@ fn main() -> Result<()> {
     let mut failed = false;
     for path in &a.models {
         let t0 = Instant::now();
-        let mut model = tract_onnx::onnx()
+        let typed = tract_onnx::onnx()
             .model_for_path(path)
             .with_context(|| format!("{}: load ONNX", path.display()))?
-            .into_optimized()
-            .with_context(|| format!("{}: optimise", path.display()))?;
+            .into_typed()
+            .with_context(|| format!("{}: type", path.display()))?;
+        // What the runtime's Engine does (or, with --tract-only, tract alone).
+        let row_ops = if a.tract_only { f2m_runtime::infer::RowOps::Tract } else { f2m_runtime::infer::RowOps::Runtime };
+        let (model, n) = f2m_runtime::infer::optimise(typed, false, row_ops).with_context(|| format!("{}: optimise", path.display()))?;
         if !a.tract_only {
-            // What the runtime's Engine does: the short-row softmax and LayerNorm.
-            let n = f2m_runtime::infer::accelerate(&mut model)?;
             eprintln!("{}: {n:?}", path.display());
         }
         let load_ms = t0.elapsed().as_secs_f64() * 1e3;

@@ -23,7 +23,9 @@ use std::sync::Arc;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::prelude::*;
 
+mod attn;
 mod rows;
+pub use attn::{accelerate_einsums, SmallBatchMatMul};
 pub use rows::{accelerate, Accelerated, RowLayerNorm, RowSoftmax};
 
 /// Length of the `params` output of the `params157` form (the graph contract's constant,
@@ -293,10 +295,25 @@ fn compiled_model_id(m: &TypedModel) -> Option<u64> {
     t.cast_to_scalar::<i64>().ok().map(|v| v as u64)
 }
 
+/// The plan the runtime runs: tract's declutter passes (unless `decluttered` already),
+/// then with [`RowOps::Runtime`] window attention's small batched matmuls as
+/// [`SmallBatchMatMul`] ([`accelerate_einsums`]), tract's codegen, and the short-row
+/// softmax and LayerNorm ([`accelerate`]). Returns the model and what was replaced.
+pub fn optimise(mut typed: TypedModel, decluttered: bool, row_ops: RowOps) -> TractResult<(TypedModel, Accelerated)> {
+    if !decluttered {
+        typed.declutter()?;
+    }
+    let batch_matmul = if row_ops == RowOps::Runtime { accelerate_einsums(&mut typed)? } else { 0 };
+    typed.optimize()?;
+    let mut n = if row_ops == RowOps::Runtime { accelerate(&mut typed)? } else { Accelerated::default() };
+    n.batch_matmul = batch_matmul;
+    Ok((typed, n))
+}
+
 /// Whose softmax and LayerNorm an [`Engine`] runs ([`Engine::load_with`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RowOps {
-    /// The runtime's ([`RowSoftmax`], [`RowLayerNorm`]): the default.
+    /// The runtime's ([`RowSoftmax`], [`RowLayerNorm`], [`SmallBatchMatMul`]): the default.
     Runtime,
     /// tract's own, as `into_optimized` leaves them.
     Tract,
@@ -375,16 +392,7 @@ impl Engine {
                 .filter(|&i| i > 0)
         };
         let (aux_output, error_output) = (named(JOINTS_AUX_OUTPUT), named(ERROR_OUTPUT));
-        let mut optimised = if decluttered {
-            let mut m = typed;
-            m.optimize().map_err(opt)?;
-            m
-        } else {
-            typed.into_optimized().map_err(opt)?
-        };
-        if row_ops == RowOps::Runtime {
-            accelerate(&mut optimised).map_err(opt)?;
-        }
+        let (optimised, _) = optimise(typed, decluttered, row_ops).map_err(opt)?;
         let len_of = |i: usize| -> Result<usize, EngineError> {
             Ok(optimised.output_fact(i).map_err(opt)?.shape.as_concrete().map(|d| d.iter().product()).unwrap_or(0))
         };

@@ -23,7 +23,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::binary::OptBinChain;
 use tract_onnx::tract_core::ops::nn::{LayerNorm, Softmax, SoftmaxKind};
-use tract_onnx::tract_core::tract_linalg::BinOp;
+use tract_onnx::tract_core::tract_linalg::{multithread, BinOp};
 use tract_onnx::tract_core::tract_linalg::reduce::MapReduce;
 use tract_onnx::tract_core::tract_linalg::routines::Func;
 
@@ -34,6 +34,9 @@ pub struct Accelerated {
     pub layer_norm: usize,
     /// LayerNorms whose following per-channel `x * gamma + beta` was folded in.
     pub affine_folded: usize,
+    /// Small batched matmuls (window attention) run as `SmallBatchMatMul`
+    /// (`accelerate_einsums`, before codegen; not counted by [`accelerate`]).
+    pub batch_matmul: usize,
 }
 
 /// Replace, in an optimised model, every f32 `Softmax` over one axis by [`RowSoftmax`]
@@ -160,7 +163,10 @@ impl EvalOp for RowSoftmax {
             let mut plain = t.try_as_plain_ram_mut()?;
             let data = plain.as_slice_mut::<f32>()?;
             if inner == 1 {
-                softmax_rows(data, dim, exp_kernel()?)?;
+                // Rows split across tract's intra-op pool when one is set (`Engine::set_threads`).
+                let exp = exp_kernel()?;
+                let total = data.len();
+                multithread::par_chunks_mut(data, dim, total, |_, chunk| softmax_rows(chunk, dim, exp))?;
             } else {
                 softmax_strided(data, dim, inner, exp_kernel()?)?;
             }
@@ -210,9 +216,19 @@ impl EvalOp for RowLayerNorm {
                     let (g, b) = (g.to_plain_array_view::<f32>()?, b.to_plain_array_view::<f32>()?);
                     let (g, b) = (g.as_slice().context("gamma")?, b.as_slice().context("beta")?);
                     ensure!(g.len() == row && b.len() == row, "LayerNorm affine of {} / {} values for rows of {row}", g.len(), b.len());
-                    layer_norm_rows(data, row, eps, Some((g, b)));
+                    let total = data.len();
+                    multithread::par_chunks_mut(data, row, total, |_, chunk| {
+                        layer_norm_rows(chunk, row, eps, Some((g, b)));
+                        Ok(())
+                    })?;
                 }
-                None => layer_norm_rows(data, row, eps, None),
+                None => {
+                    let total = data.len();
+                    multithread::par_chunks_mut(data, row, total, |_, chunk| {
+                        layer_norm_rows(chunk, row, eps, None);
+                        Ok(())
+                    })?;
+                }
             }
         }
         Ok(tvec!(t.into_tvalue()))

@@ -1,0 +1,362 @@
+//! Window attention's small batched matmul `softmax(Q K^T) V` (over 64, 32 or 16 windows
+//! of 16 tokens), computed by the runtime instead of tract: [`accelerate_einsums`]
+//! replaces, in a decluttered model, every f32 `EinSum` of two computed operands that is
+//! a batched matmul with a small per-batch product, B and C running along the output's
+//! columns, by a [`SmallBatchMatMul`] (`Q K^T`, whose B runs along the reduced axis, stays
+//! tract's: its packed kernel measured faster there, `attn_timing` below).
+//!
+//! tract runs each of these as a packing of both operands (one `OptMatMulPack` per
+//! operand, per batch element) and one tiny 8 x 8 kernel tile loop per batch element:
+//! for the edge graph's first stage, 0.55 ms per block for 1 M multiply-adds (about
+//! 4 GFLOP/s; `tract_latency --profile`, F2M_PROFILE_NODES=1). Here each output row is
+//! one sum of B's rows scaled by A's entries, broadcast multiply-adds the compiler
+//! vectorises (with AVX2 + FMA chosen at run time on x86), with no packing.
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::*;
+use tract_onnx::tract_core::ops::einsum::EinSum;
+
+/// Largest `m * n * k` of one batch element handed to [`SmallBatchMatMul`]; bigger ones
+/// are tract's (its packed kernels win once a batch element has real tiles).
+pub const MAX_MNK: usize = 64 * 64 * 64;
+
+/// Where one axis of the matmul sits in A, B and C (`None`: absent there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct Place {
+    a: Option<usize>,
+    b: Option<usize>,
+    c: Option<usize>,
+}
+
+/// `C = A . B` batched: `batch` axes in all three, `m` in A and C, `n` in B and C, `k` in A
+/// and B (summed). Operands are contiguous f32 tensors in any axis order.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct SmallBatchMatMul {
+    batch: TVec<Place>,
+    m: Place,
+    n: Place,
+    k: Place,
+    c_rank: usize,
+}
+
+impl SmallBatchMatMul {
+    /// The matmul an `EinSum` of operands shaped `sa`, `sb` describes, if it is a plain
+    /// batched one: one `m`, `n`, `k` axis each, every other axis either a batch axis
+    /// present in A, B and C or of size 1 wherever it appears (tract's ONNX import leaves
+    /// those from the heads reshape; they are ignored).
+    fn from_einsum(e: &EinSum, sa: &[usize], sb: &[usize]) -> Option<SmallBatchMatMul> {
+        if e.q_params.is_some() || e.operating_dt != f32::datum_type() || e.axes.input_count() != 2 || e.axes.output_count() != 1 {
+            return None;
+        }
+        let one = |v: &TVec<usize>| -> Option<Option<usize>> {
+            match v.len() {
+                0 => Some(None),
+                1 => Some(Some(v[0])),
+                _ => None,
+            }
+        };
+        let (mut batch, mut m, mut n, mut k) = (tvec![], None, None, None);
+        for axis in e.axes.iter_all_axes() {
+            let p = Place { a: one(&axis.inputs[0])?, b: one(&axis.inputs[1])?, c: one(&axis.outputs[0])? };
+            if p.a.is_none_or(|i| sa.get(i) == Some(&1)) && p.b.is_none_or(|i| sb.get(i) == Some(&1)) {
+                continue;
+            }
+            match (p.a.is_some(), p.b.is_some(), p.c.is_some()) {
+                (true, true, true) => batch.push(p),
+                (true, false, true) if m.is_none() => m = Some(p),
+                (false, true, true) if n.is_none() => n = Some(p),
+                (true, true, false) if k.is_none() => k = Some(p),
+                _ => return None,
+            }
+        }
+        Some(SmallBatchMatMul { batch, m: m?, n: n?, k: k?, c_rank: e.axes.rank(InOut::Out(0)) })
+    }
+}
+
+/// Replace, in a decluttered model, the small batched matmuls of two computed f32
+/// operands (at least two batch elements, `m * n * k <=` [`MAX_MNK`], B and C running
+/// along n: attention's `P V`) by [`SmallBatchMatMul`]. Returns how many were replaced.
+pub fn accelerate_einsums(model: &mut TypedModel) -> TractResult<usize> {
+    let mut n = 0;
+    for id in 0..model.nodes.len() {
+        let node = &model.nodes[id];
+        let Some(e) = node.op_as::<EinSum>() else { continue };
+        if node.inputs.len() != 2 {
+            continue;
+        }
+        let (fa, fb) = (model.outlet_fact(node.inputs[0])?, model.outlet_fact(node.inputs[1])?);
+        if fa.konst.is_some() || fb.konst.is_some() || fa.datum_type != f32::datum_type() || fb.datum_type != f32::datum_type() {
+            continue;
+        }
+        let (Some(sa), Some(sb)) = (fa.shape.as_concrete(), fb.shape.as_concrete()) else { continue };
+        let Some(op) = SmallBatchMatMul::from_einsum(e, sa, sb) else { continue };
+        let dim = |p: Place| p.a.map(|i| sa[i]).or(p.b.map(|i| sb[i])).unwrap_or(1);
+        let batch: usize = op.batch.iter().map(|p| dim(*p)).product();
+        let batch_equal = op.batch.iter().all(|p| sa[p.a.unwrap_or(0)] == sb[p.b.unwrap_or(0)]);
+        let mnk = dim(op.m) * dim(op.n) * dim(op.k);
+        // Only where B's and C's rows run along n (`P V`): measured faster than tract
+        // there (`attn_timing`), while tract's packed kernel wins for `Q K^T`.
+        let cshape = op.c_shape(sa, sb)?;
+        let unit = |shape: &[usize], i: Option<usize>| i.is_some_and(|i| shape[i + 1..].iter().all(|&d| d == 1));
+        let rows_along_n = unit(sb, op.n.b) && unit(&cshape, op.n.c);
+        if batch >= 2 && batch_equal && mnk <= MAX_MNK && rows_along_n {
+            model.nodes[id].op = Box::new(op);
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+impl Op for SmallBatchMatMul {
+    fn name(&self) -> StaticName {
+        "F2mSmallBatchMatMul".into()
+    }
+    op_as_typed_op!();
+}
+
+impl EvalOp for SmallBatchMatMul {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let (a, b) = args_2!(inputs);
+        let (sa, sb) = (a.shape(), b.shape());
+        ensure!(a.strides() == &*Tensor::natural_strides(sa) && b.strides() == &*Tensor::natural_strides(sb));
+        let (st_a, st_b) = (a.strides().to_vec(), b.strides().to_vec());
+        let cshape = self.c_shape(sa, sb)?;
+        let mut c = Tensor::zero::<f32>(&cshape)?;
+        let st_c: TVec<isize> = c.strides().into();
+        let av = a.to_plain_array_view::<f32>()?;
+        let bv = b.to_plain_array_view::<f32>()?;
+        let (av, bv) = (av.as_slice().context("A not contiguous")?, bv.as_slice().context("B not contiguous")?);
+        let stride = |s: &[isize], i: Option<usize>| i.map(|i| s[i] as usize).unwrap_or(0);
+        let dim = |p: Place| p.a.map(|i| sa[i]).or(p.b.map(|i| sb[i])).unwrap_or(1);
+        let g = Geometry {
+            m: dim(self.m),
+            n: dim(self.n),
+            k: dim(self.k),
+            a_m: stride(&st_a, self.m.a),
+            a_k: stride(&st_a, self.k.a),
+            b_k: stride(&st_b, self.k.b),
+            b_n: stride(&st_b, self.n.b),
+            c_m: stride(&st_c, self.m.c),
+            c_n: stride(&st_c, self.n.c),
+        };
+        // The batch odometer: at most a handful of axes (windows, heads).
+        let dims: TVec<usize> = self.batch.iter().map(|p| dim(*p)).collect();
+        let total: usize = dims.iter().product();
+        {
+            let mut cp = c.try_as_plain_ram_mut()?;
+            let cv = cp.as_slice_mut::<f32>()?;
+            let mut idx: TVec<usize> = tvec![0; dims.len()];
+            for _ in 0..total {
+                let (mut oa, mut ob, mut oc) = (0, 0, 0);
+                for (p, &i) in self.batch.iter().zip(&idx) {
+                    oa += i * stride(&st_a, p.a);
+                    ob += i * stride(&st_b, p.b);
+                    oc += i * stride(&st_c, p.c);
+                }
+                matmul(&g, &av[oa..], &bv[ob..], &mut cv[oc..]);
+                for d in (0..dims.len()).rev() {
+                    idx[d] += 1;
+                    if idx[d] < dims[d] {
+                        break;
+                    }
+                    idx[d] = 0;
+                }
+            }
+        }
+        Ok(tvec!(c.into_tvalue()))
+    }
+}
+
+impl SmallBatchMatMul {
+    fn c_shape(&self, sa: &[usize], sb: &[usize]) -> TractResult<TVec<usize>> {
+        let mut s: TVec<usize> = tvec![1; self.c_rank];
+        for p in self.batch.iter().chain([&self.m, &self.n]) {
+            let d = p.a.map(|i| sa[i]).or(p.b.map(|i| sb[i])).context("axis in neither operand")?;
+            if let (Some(i), Some(j)) = (p.a, p.b) {
+                ensure!(sa[i] == sb[j], "batch axis of {} in A and {} in B", sa[i], sb[j]);
+            }
+            s[p.c.context("output axis")?] = d;
+        }
+        if let (Some(i), Some(j)) = (self.k.a, self.k.b) {
+            ensure!(sa[i] == sb[j], "reduced axis of {} in A and {} in B", sa[i], sb[j]);
+        }
+        Ok(s)
+    }
+}
+
+impl TypedOp for SmallBatchMatMul {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let (sa, sb) = (&inputs[0].shape, &inputs[1].shape);
+        let mut s: TVec<TDim> = tvec![TDim::from(1); self.c_rank];
+        for p in self.batch.iter().chain([&self.m, &self.n]) {
+            let d = p.a.map(|i| sa[i].clone()).or(p.b.map(|i| sb[i].clone())).context("axis in neither operand")?;
+            s[p.c.context("output axis")?] = d;
+        }
+        Ok(tvec!(f32::fact(s)))
+    }
+    as_op!();
+}
+
+/// One batch element's sizes and element strides.
+struct Geometry {
+    m: usize,
+    n: usize,
+    k: usize,
+    a_m: usize,
+    a_k: usize,
+    b_k: usize,
+    b_n: usize,
+    c_m: usize,
+    c_n: usize,
+}
+
+fn matmul(g: &Geometry, a: &[f32], b: &[f32], c: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the features this function was compiled for are present.
+            unsafe { matmul_avx2(g, a, b, c) };
+            return;
+        }
+    }
+    matmul_generic(g, a, b, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn matmul_avx2(g: &Geometry, a: &[f32], b: &[f32], c: &mut [f32]) {
+    matmul_generic(g, a, b, c)
+}
+
+const LANES: usize = 8;
+
+#[inline(always)]
+fn matmul_generic(g: &Geometry, a: &[f32], b: &[f32], c: &mut [f32]) {
+    if g.b_n == 1 && g.c_n == 1 {
+        // B's and C's rows run along n: each output row is a sum of B's rows scaled by
+        // A's entries, broadcast multiply-adds over whole rows. `c` arrives zeroed.
+        for i in 0..g.m {
+            let cr = &mut c[i * g.c_m..][..g.n];
+            for kk in 0..g.k {
+                axpy(cr, a[i * g.a_m + kk * g.a_k], &b[kk * g.b_k..][..g.n]);
+            }
+        }
+    } else {
+        // Not chosen by `accelerate_einsums`; exact for any layout.
+        for i in 0..g.m {
+            for j in 0..g.n {
+                let mut s = 0.0f32;
+                for kk in 0..g.k {
+                    s += a[i * g.a_m + kk * g.a_k] * b[kk * g.b_k + j * g.b_n];
+                }
+                c[i * g.c_m + j * g.c_n] = s;
+            }
+        }
+    }
+}
+
+/// `c += s * b` in eight-lane blocks (vectorised as such).
+#[inline(always)]
+fn axpy(c: &mut [f32], s: f32, b: &[f32]) {
+    let mut cc = c.chunks_exact_mut(LANES);
+    let mut bc = b.chunks_exact(LANES);
+    for (c8, b8) in (&mut cc).zip(&mut bc) {
+        for l in 0..LANES {
+            c8[l] += s * b8[l];
+        }
+    }
+    for (c, b) in cc.into_remainder().iter_mut().zip(bc.remainder()) {
+        *c += s * b;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+            })
+            .collect()
+    }
+
+    /// Not a check: the time of one stage-0 `Q K^T` and `P V` here and in tract
+    /// (`cargo test --release -p f2m-runtime --lib attn_timing -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn attn_timing() {
+        for (expr, sa, sb) in [("amk,ank->amn", vec![64usize, 16, 32], vec![64usize, 16, 32]), ("amk,akn->amn", vec![64, 16, 16], vec![64, 16, 32])] {
+            for ours in [false, true] {
+                let mut m = TypedModel::default();
+                let a = m.add_source("a", f32::fact(&sa)).unwrap();
+                let b = m.add_source("b", f32::fact(&sb)).unwrap();
+                let y = m.wire_node("mm", EinSum::new(expr.parse().unwrap(), f32::datum_type()), &[a, b]).unwrap();
+                m.select_output_outlets(&y).unwrap();
+                m.declutter().unwrap();
+                if ours && accelerate_einsums(&mut m).unwrap() == 0 {
+                    println!("{expr}: left to tract");
+                    continue;
+                }
+                m.optimize().unwrap();
+                let plan = m.into_runnable().unwrap();
+                let ta = Tensor::from_shape(&sa, &values(sa.iter().product(), 3)).unwrap().into_tvalue();
+                let tb = Tensor::from_shape(&sb, &values(sb.iter().product(), 4)).unwrap().into_tvalue();
+                let mut best = f64::INFINITY;
+                for _ in 0..2000 {
+                    let t = std::time::Instant::now();
+                    plan.run(tvec![ta.clone(), tb.clone()]).unwrap();
+                    best = best.min(t.elapsed().as_secs_f64() * 1e6);
+                }
+                println!("{expr} ours={ours}: best {best:.1} us");
+            }
+        }
+    }
+
+    /// Each layout against tract's own EinSum on the same operands: `P V` (B and C along
+    /// n; with tract's size-1 axes; two batch axes) replaced, and those left to tract:
+    /// `Q K^T` (B along k), a transposed output, too big, a single batch element.
+    #[test]
+    fn small_batched_matmuls_agree_with_tracts_einsum() {
+        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 8] = [
+            ("amdbk,ancbk->amn", vec![64, 16, 1, 1, 32], vec![64, 16, 1, 1, 32], false),
+            ("amk,akcbn->amn", vec![64, 16, 16], vec![64, 16, 1, 1, 32], true),
+            ("wik,wjk->wij", vec![64, 16, 32], vec![64, 16, 32], false),
+            ("wij,wjc->wic", vec![64, 16, 16], vec![64, 16, 32], true),
+            ("whij,whjc->whic", vec![16, 2, 16, 16], vec![16, 2, 16, 32], true),
+            ("wik,wkj->wji", vec![8, 5, 7], vec![8, 7, 3], false),
+            ("wik,wjk->wij", vec![4, 128, 128], vec![4, 128, 128], false),
+            ("ik,jk->ij", vec![16, 32], vec![16, 32], false),
+        ];
+        for (expr, sa, sb, replaced) in cases {
+            let mut m = TypedModel::default();
+            let a = m.add_source("a", f32::fact(&sa)).unwrap();
+            let b = m.add_source("b", f32::fact(&sb)).unwrap();
+            let op = EinSum::new(expr.parse().unwrap(), f32::datum_type());
+            let y = m.wire_node("mm", op, &[a, b]).unwrap();
+            m.select_output_outlets(&y).unwrap();
+            let reference = m.clone().into_optimized().unwrap();
+            let mut fast = m;
+            fast.declutter().unwrap();
+            let n = accelerate_einsums(&mut fast).unwrap();
+            assert_eq!(n == 1, replaced, "{expr} {sa:?} {sb:?}: replaced {n}");
+            fast.optimize().unwrap();
+            let ta = Tensor::from_shape(&sa, &values(sa.iter().product(), 3)).unwrap();
+            let tb = Tensor::from_shape(&sb, &values(sb.iter().product(), 4)).unwrap();
+            let inputs = tvec![ta.into_tvalue(), tb.into_tvalue()];
+            let want = reference.into_runnable().unwrap().run(inputs.clone()).unwrap();
+            let got = fast.into_runnable().unwrap().run(inputs).unwrap();
+            assert_eq!(want[0].shape(), got[0].shape(), "{expr}");
+            let (w, g) = (want[0].to_plain_array_view::<f32>().unwrap(), got[0].to_plain_array_view::<f32>().unwrap());
+            let err = w.iter().zip(g.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            assert!(err < 1e-5, "{expr}: max abs {err}");
+        }
+    }
+}
