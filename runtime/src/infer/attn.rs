@@ -15,6 +15,7 @@
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::einsum::EinSum;
+use tract_onnx::tract_core::tract_linalg::multithread;
 
 /// Largest `m * n * k` of one batch element handed to [`SmallBatchMatMul`]; bigger ones
 /// are tract's (its packed kernels win once a batch element has real tiles).
@@ -141,27 +142,51 @@ impl EvalOp for SmallBatchMatMul {
             c_m: stride(&st_c, self.m.c),
             c_n: stride(&st_c, self.n.c),
         };
-        // The batch odometer: at most a handful of axes (windows, heads).
-        let dims: TVec<usize> = self.batch.iter().map(|p| dim(*p)).collect();
-        let total: usize = dims.iter().product();
+        // Batch elements in C's order (at most a handful of axes: windows, heads).
+        let mut batch: TVec<(usize, usize, usize, usize)> = self
+            .batch
+            .iter()
+            .map(|p| (dim(*p), stride(&st_a, p.a), stride(&st_b, p.b), stride(&st_c, p.c)))
+            .collect();
+        batch.sort_by_key(|&(_, _, _, sc)| std::cmp::Reverse(sc));
+        let total: usize = batch.iter().map(|b| b.0).product();
+        let block = g.m * g.n;
+        // Element `bi`'s offsets in A, B and C, its index decomposed over `batch`.
+        let offsets = |mut bi: usize| {
+            let (mut oa, mut ob, mut oc) = (0, 0, 0);
+            for &(d, sa, sb, sc) in batch.iter().rev() {
+                let i = bi % d;
+                bi /= d;
+                oa += i * sa;
+                ob += i * sb;
+                oc += i * sc;
+            }
+            (oa, ob, oc)
+        };
+        // C holds one contiguous m x n block per batch element, in batch order, when the
+        // batch axes lead it: then the elements split across tract's intra-op pool.
+        let mut expect = block;
+        let blocks = batch.iter().rev().all(|&(d, _, _, sc)| {
+            let ok = sc == expect;
+            expect *= d;
+            ok
+        }) && g.c_n == 1 && g.c_m == g.n;
         {
             let mut cp = c.try_as_plain_ram_mut()?;
             let cv = cp.as_slice_mut::<f32>()?;
-            let mut idx: TVec<usize> = tvec![0; dims.len()];
-            for _ in 0..total {
-                let (mut oa, mut ob, mut oc) = (0, 0, 0);
-                for (p, &i) in self.batch.iter().zip(&idx) {
-                    oa += i * stride(&st_a, p.a);
-                    ob += i * stride(&st_b, p.b);
-                    oc += i * stride(&st_c, p.c);
-                }
-                matmul(&g, &av[oa..], &bv[ob..], &mut cv[oc..]);
-                for d in (0..dims.len()).rev() {
-                    idx[d] += 1;
-                    if idx[d] < dims[d] {
-                        break;
+            if blocks && block > 0 {
+                let work = total * block * g.k;
+                multithread::par_chunks_mut(cv, block, work, |first, chunk| {
+                    for (j, cb) in chunk.chunks_exact_mut(block).enumerate() {
+                        let (oa, ob, _) = offsets(first + j);
+                        matmul(&g, &av[oa..], &bv[ob..], cb);
                     }
-                    idx[d] = 0;
+                    Ok(())
+                })?;
+            } else {
+                for bi in 0..total {
+                    let (oa, ob, oc) = offsets(bi);
+                    matmul(&g, &av[oa..], &bv[ob..], &mut cv[oc..]);
                 }
             }
         }
