@@ -525,9 +525,9 @@ def main(argv=None):
     names = list(engines)
     graph_of = {"tract f32": a.f32, "tract f32, tract's ops": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
                 "onnxruntime int8": a.int8, "PyTorch f32 (eager)": "model.py, same weights"}
-    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's row ops",
-               "tract f32, tract's ops": "ONNX f32, tract-optimised at load (tract's softmax, LayerNorm)",
-               "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised + the runtime's row ops",
+    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's ops (softmax, LayerNorm, attention P V)",
+               "tract f32, tract's ops": "ONNX f32, tract-optimised at load, tract's own ops only",
+               "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised + the runtime's ops",
                "onnxruntime f32": "ONNX f32, ORT_ENABLE_ALL", "onnxruntime int8": "ONNX int8, ORT_ENABLE_ALL",
                "PyTorch f32 (eager)": "eager module"}
 
@@ -655,8 +655,9 @@ def main(argv=None):
         line += (f"; tract int8 / onnxruntime int8 = **{ti / oi:.2f}**; onnxruntime int8 / onnxruntime f32 = "
                  f"{oi / of:.2f}")
     tt = st["tract f32, tract's ops"]["median"]
-    line += (f". With tract's own softmax and LayerNorm (the graph form before `f2m_runtime::infer::accelerate`): "
-             f"tract f32 / onnxruntime f32 = {tt / of:.2f}; the runtime's row ops take tract f32 from {tt:.2f} to "
+    line += (f". With tract's own ops throughout (`RowOps::Tract`: tract's softmax, LayerNorm and attention "
+             f"`P V` matmul instead of the runtime's, `f2m_runtime::infer::optimise`): "
+             f"tract f32 / onnxruntime f32 = {tt / of:.2f}; the runtime's ops take tract f32 from {tt:.2f} to "
              f"{tf:.2f} ms ({tt / tf:.2f}x)")
     line += (f". tract int8 / tract f32 = {ti / tf:.2f}. PyTorch eager / tract f32 = "
              f"{st['PyTorch f32 (eager)']['median'] / tf:.2f}. By minimum: tract f32 / onnxruntime f32 = "

@@ -16,6 +16,7 @@ shards do not contain); `report.py` measures it on the test splits.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -112,7 +113,7 @@ def main(argv=None) -> int:
     ap.add_argument("--splits", default="stream_*", help="training frames (glob over shard folders)")
     ap.add_argument("--val-split", default="val_dr")
     ap.add_argument("--frames", type=int, default=30000, help="training frames, drawn at random from --splits")
-    ap.add_argument("--cache", help="features .npz: reused when it exists (same ckpt and frames), else written")
+    ap.add_argument("--cache", help="features .npz: reused when it exists (same checkpoint bytes and frames), else written")
     ap.add_argument("--val-frames", type=int, default=2000)
     ap.add_argument("--dim", type=int, default=64, help="err_head_dim")
     ap.add_argument("--steps", type=int, default=3000)
@@ -139,7 +140,10 @@ def main(argv=None) -> int:
     idx = np.sort(rng.choice(tr.n, size=min(a.frames, tr.n), replace=False))
     va = Split(a.data, a.val_split, a.val_frames, in_ram=False)
     t0 = time.time()
-    key = f"{a.ckpt}|{a.splits}|{a.frames}|{a.seed}|{a.val_split}|{a.val_frames}"
+    # The checkpoint's bytes, not its path: a run that goes on rewrites the same file.
+    with open(a.ckpt, "rb") as f:
+        ckpt_sha = hashlib.sha256(f.read()).hexdigest()[:16]
+    key = f"{a.ckpt}@{ckpt_sha}|{a.splits}|{a.frames}|{a.seed}|{a.val_split}|{a.val_frames}"
     if a.cache and os.path.exists(a.cache) and str(np.load(a.cache)["key"]) == key:
         c = np.load(a.cache)
         z, y, d, zv, yv, dv = (c[k] for k in ("z", "y", "d", "zv", "yv", "dv"))
