@@ -21,7 +21,8 @@
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
-use tract_onnx::tract_core::ops::binary::OptBinChain;
+use tract_onnx::tract_core::ops::binary::{OptBinChain, TypedBinOp};
+use tract_onnx::tract_core::ops::math::{Add, Mul};
 use tract_onnx::tract_core::ops::nn::{LayerNorm, Softmax, SoftmaxKind};
 use tract_onnx::tract_core::tract_linalg::{multithread, BinOp};
 use tract_onnx::tract_core::tract_linalg::reduce::MapReduce;
@@ -72,7 +73,7 @@ pub fn accelerate(model: &mut TypedModel) -> TractResult<Accelerated> {
                         let mut patch = TypedModelPatch::default();
                         let x = patch.tap_model(model, model.nodes[id].inputs[0])?;
                         let y = patch.wire_node(model.nodes[id].name.clone(), op, &[x])?;
-                        patch.shunt_outside(model, OutletId::new(a.chain, 0), y[0])?;
+                        patch.shunt_outside(model, OutletId::new(a.end, 0), y[0])?;
                         patch.apply(model)?;
                         n.affine_folded += 1;
                     }
@@ -89,26 +90,29 @@ pub fn accelerate(model: &mut TypedModel) -> TractResult<Accelerated> {
 }
 
 /// A LayerNorm's only consumer when that is `x * gamma + beta` with constant `gamma` and
-/// `beta` of one value per channel (the last axis).
+/// `beta` of one value per channel (the last axis): either tract's fused
+/// `OptBinChain(Mul+Add)` or, where tract left them apart (large activations), a `Mul`
+/// followed by an `Add` as separate nodes. `end` is the node whose output the folded
+/// LayerNorm replaces.
 struct Affine {
-    chain: usize,
+    end: usize,
     gamma: Arc<Tensor>,
     beta: Arc<Tensor>,
 }
 
+/// The only consumer of `node`'s single output, unless that output is a model output.
+fn sole_successor(model: &TypedModel, node: usize) -> TractResult<Option<usize>> {
+    let n = &model.nodes[node];
+    let out = OutletId::new(node, 0);
+    if n.outputs.len() != 1 || n.outputs[0].successors.len() != 1 || model.output_outlets()?.contains(&out) {
+        return Ok(None);
+    }
+    Ok(Some(n.outputs[0].successors[0].node))
+}
+
 fn following_affine(model: &TypedModel, ln: usize) -> TractResult<Option<Affine>> {
-    let node = &model.nodes[ln];
     let out = OutletId::new(ln, 0);
-    if node.outputs.len() != 1 || node.outputs[0].successors.len() != 1 || model.output_outlets()?.contains(&out) {
-        return Ok(None);
-    }
-    let chain_id = node.outputs[0].successors[0].node;
-    let chain_node = &model.nodes[chain_id];
-    let Some(chain) = chain_node.op_as::<OptBinChain>() else { return Ok(None) };
-    let ops: Vec<BinOp> = chain.steps.iter().map(|s| s.linalg_op).collect();
-    if ops != [BinOp::Mul, BinOp::Add] || chain_node.inputs.len() != 3 || chain_node.inputs[0] != out {
-        return Ok(None);
-    }
+    let Some(next) = sole_successor(model, ln)? else { return Ok(None) };
     let channels = model.outlet_fact(out)?.shape.last().and_then(|d| d.to_usize().ok());
     let per_channel = |o: OutletId| -> TractResult<Option<Arc<Tensor>>> {
         let f = model.outlet_fact(o)?;
@@ -120,8 +124,51 @@ fn following_affine(model: &TypedModel, ln: usize) -> TractResult<Option<Affine>
             && shape[..shape.len().saturating_sub(1)].iter().all(|&d| d == 1);
         Ok(ok.then_some(k))
     };
-    match (per_channel(chain_node.inputs[1])?, per_channel(chain_node.inputs[2])?) {
-        (Some(gamma), Some(beta)) => Ok(Some(Affine { chain: chain_id, gamma, beta })),
+    let next_node = &model.nodes[next];
+    if let Some(chain) = next_node.op_as::<OptBinChain>() {
+        let ops: Vec<BinOp> = chain.steps.iter().map(|s| s.linalg_op).collect();
+        if ops != [BinOp::Mul, BinOp::Add] || next_node.inputs.len() != 3 || next_node.inputs[0] != out {
+            return Ok(None);
+        }
+        return match (per_channel(next_node.inputs[1])?, per_channel(next_node.inputs[2])?) {
+            (Some(gamma), Some(beta)) => Ok(Some(Affine { end: next, gamma, beta })),
+            _ => Ok(None),
+        };
+    }
+    // Separate nodes: Mul(x, gamma) then Add(., beta), either operand order.
+    let other = |node: usize, of: OutletId| -> Option<OutletId> {
+        let n = &model.nodes[node];
+        match n.inputs.as_slice() {
+            [a, b] if *a == of => Some(*b),
+            [a, b] if *b == of => Some(*a),
+            _ => None,
+        }
+    };
+    let is = |node: usize, want: BinOp| {
+        model.nodes[node].op_as::<TypedBinOp>().is_some_and(|op| {
+            op.1.is_none()
+                && match want {
+                    BinOp::Mul => op.0.is::<Mul>(),
+                    BinOp::Add => op.0.is::<Add>(),
+                    _ => false,
+                }
+        })
+    };
+    if !is(next, BinOp::Mul) {
+        return Ok(None);
+    }
+    let Some(g) = other(next, out) else { return Ok(None) };
+    let Some(add) = sole_successor(model, next)? else { return Ok(None) };
+    if !is(add, BinOp::Add) {
+        return Ok(None);
+    }
+    let Some(b) = other(add, OutletId::new(next, 0)) else { return Ok(None) };
+    // The result must keep the LayerNorm's shape (no broadcast growing it).
+    if model.outlet_fact(OutletId::new(add, 0))?.shape != model.outlet_fact(out)?.shape {
+        return Ok(None);
+    }
+    match (per_channel(g)?, per_channel(b)?) {
+        (Some(gamma), Some(beta)) => Ok(Some(Affine { end: add, gamma, beta })),
         _ => Ok(None),
     }
 }
@@ -447,6 +494,7 @@ mod tests {
             Softmax(usize),
             Ln,
             LnAffine,
+            LnAffineSeparate,
         }
         let cases = [
             (vec![4usize, 64, 16, 16], Case::Softmax(3)),
@@ -455,6 +503,9 @@ mod tests {
             (vec![1, 1024, 32], Case::Ln),
             (vec![1, 1024, 32], Case::LnAffine),
             (vec![1, 64, 128], Case::LnAffine),
+            // The Mul and the Add as separate nodes (as tract leaves them in the authors'
+            // graph's first stages): the plan is run as wired, not fused by codegen.
+            (vec![1, 3136, 128], Case::LnAffineSeparate),
         ];
         for (shape, case) in cases {
             let mut m = TypedModel::default();
@@ -463,9 +514,9 @@ mod tests {
             let c = shape[rank - 1];
             let y = match case {
                 Case::Softmax(axis) => m.wire_node("sm", Softmax::new(tvec![axis], None, SoftmaxKind::Softmax), &[x]).unwrap(),
-                Case::Ln | Case::LnAffine => {
+                Case::Ln | Case::LnAffine | Case::LnAffineSeparate => {
                     let y = m.wire_node("ln", LayerNorm { axis: rank - 1, eps: rctensor0(1e-5f32) }, &[x]).unwrap();
-                    if let Case::LnAffine = case {
+                    if let Case::LnAffine | Case::LnAffineSeparate = case {
                         let mut cshape = vec![1usize; rank];
                         cshape[rank - 1] = c;
                         let g = Tensor::from_shape(&cshape, &xorshift(c, 5, 2.0)).unwrap();
@@ -481,12 +532,12 @@ mod tests {
             };
             m.select_output_outlets(&y).unwrap();
             let reference = m.clone().into_optimized().unwrap();
-            let mut fast = m.into_optimized().unwrap();
+            let mut fast = if let Case::LnAffineSeparate = case { m } else { m.into_optimized().unwrap() };
             let n = accelerate(&mut fast).unwrap();
             let want_n = match case {
                 Case::Softmax(_) => Accelerated { softmax: 1, ..Default::default() },
                 Case::Ln => Accelerated { layer_norm: 1, ..Default::default() },
-                Case::LnAffine => Accelerated { layer_norm: 1, affine_folded: 1, ..Default::default() },
+                Case::LnAffine | Case::LnAffineSeparate => Accelerated { layer_norm: 1, affine_folded: 1, ..Default::default() },
             };
             assert_eq!(n, want_n, "{shape:?} {case:?}");
             let n_in: usize = shape.iter().product();
