@@ -302,15 +302,7 @@ mod tests {
     use super::*;
 
     fn values(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-            })
-            .collect()
+        crate::infer::rows::tests::xorshift(n, seed, 1.0)
     }
 
     /// Not a check: the time of one stage-0 `Q K^T` and `P V` here and in tract

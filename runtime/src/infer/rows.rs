@@ -417,10 +417,11 @@ fn sq_dev_sum(r: &[f32], mean: f32) -> f32 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn xorshift(n: usize, seed: u64, scale: f32) -> Vec<f32> {
+    /// `n` deterministic values in [-scale / 2, scale / 2) (xorshift), for the tests here and in `attn`.
+    pub(crate) fn xorshift(n: usize, seed: u64, scale: f32) -> Vec<f32> {
         let mut s = seed;
         (0..n)
             .map(|_| {
