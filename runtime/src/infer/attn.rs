@@ -10,7 +10,8 @@
 //! for the edge graph's first stage, 0.55 ms per block for 1 M multiply-adds (about
 //! 4 GFLOP/s; `tract_latency --profile`, F2M_PROFILE_NODES=1). Here each output row is
 //! one sum of B's rows scaled by A's entries, broadcast multiply-adds the compiler
-//! vectorises (with AVX2 + FMA chosen at run time on x86), with no packing.
+//! vectorises (with AVX2 + FMA chosen at run time on x86), with no packing. Like every
+//! tract op with a new shape, it returns a freshly allocated output tensor.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;

@@ -258,25 +258,24 @@ impl EvalOp for RowLayerNorm {
         {
             let mut plain = t.try_as_plain_ram_mut()?;
             let data = plain.as_slice_mut::<f32>()?;
-            match &self.affine {
+            let views = match &self.affine {
+                Some((g, b)) => Some((g.to_plain_array_view::<f32>()?, b.to_plain_array_view::<f32>()?)),
+                None => None,
+            };
+            let affine = match &views {
                 Some((g, b)) => {
-                    let (g, b) = (g.to_plain_array_view::<f32>()?, b.to_plain_array_view::<f32>()?);
                     let (g, b) = (g.as_slice().context("gamma")?, b.as_slice().context("beta")?);
                     ensure!(g.len() == row && b.len() == row, "LayerNorm affine of {} / {} values for rows of {row}", g.len(), b.len());
-                    let total = data.len();
-                    multithread::par_chunks_mut(data, row, total, |_, chunk| {
-                        layer_norm_rows(chunk, row, eps, Some((g, b)));
-                        Ok(())
-                    })?;
+                    Some((g, b))
                 }
-                None => {
-                    let total = data.len();
-                    multithread::par_chunks_mut(data, row, total, |_, chunk| {
-                        layer_norm_rows(chunk, row, eps, None);
-                        Ok(())
-                    })?;
-                }
-            }
+                None => None,
+            };
+            // Rows split across tract's intra-op pool when one is set (`Engine::set_threads`).
+            let total = data.len();
+            multithread::par_chunks_mut(data, row, total, |_, chunk| {
+                layer_norm_rows(chunk, row, eps, affine);
+                Ok(())
+            })?;
         }
         Ok(tvec!(t.into_tvalue()))
     }
