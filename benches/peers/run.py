@@ -24,7 +24,10 @@ Method:
   `--no-pin`). Every engine runs `--threads` threads (default 1: tract's default;
   onnxruntime `intra_op_num_threads = --threads`, `inter_op_num_threads = 1`;
   `torch.set_num_threads(--threads)`; tract `Engine::set_threads`, its kernels on a
-  private pool); with more than one thread the pinning is to that many CPUs.
+  private pool); with more than one thread the pinning is to that many CPUs, and no
+  engine's pool spins after its run (onnxruntime `session.intra_op.allow_spinning = 0`,
+  `OMP_WAIT_POLICY=PASSIVE` for PyTorch; tract's rayon pool sleeps when idle), so the next
+  engine of the round finds its cores free.
 * PyTorch: the eager `models/fish2mesh/model.py` with the weights taken from the shipped
   `edge_f32.onnx` initializers (Linear weights are found through the bias `Add` that
   follows their `MatMul`, or the node's scope name; all names must map exactly), so it
@@ -49,8 +52,14 @@ if "--threads" in _sys.argv[:-1]:
     _THREADS = _sys.argv[_sys.argv.index("--threads") + 1]
 for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_k] = _THREADS
+# With several threads the engines run interleaved on the same cores, so none may keep
+# its pool spinning after a run (onnxruntime's and OpenMP's default): the next engine in
+# the round would find its cores taken. Pools sleep when idle (tract's rayon pool does).
+if _THREADS != "1":
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import datetime  # noqa: E402
 import gc  # noqa: E402
 import platform  # noqa: E402
@@ -99,8 +108,18 @@ def graph_meta(m: onnx.ModelProto) -> dict[str, str]:
     return {p.key: p.value for p in m.metadata_props}
 
 
-def config_from_meta(meta: dict[str, str]) -> Config:
+def config_from_meta(meta: dict[str, str], m: onnx.ModelProto | None = None) -> Config:
+    """The model's configuration: the whole of it where the export recorded it
+    (`fish2mesh.config`), else the variant's with the recorded geometry, and the per-joint
+    pooling width read off the graph (`joint_feat.bias` holds one value per pooled channel)."""
+    if "fish2mesh.config" in meta:
+        raw = json.loads(meta["fish2mesh.config"])
+        return Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
     cfg = VARIANTS[meta["fish2mesh.variant"]]
+    if m is not None:
+        pool = next((list(i.dims) for i in m.graph.initializer if i.name == "joint_feat.bias"), None)
+        if pool is not None:
+            cfg = config_with(cfg, joint_pool_dim=int(pool[0]))
     h, w = (int(v) for v in meta["fish2mesh.input_hw"].split(","))
     fh, fv = (float(v) for v in meta["fish2mesh.fov_deg"].split(","))
     cfg = config_with(cfg, input_hw=(h, w), patch=int(meta["fish2mesh.patch"]), fov_deg=(fh, fv),
@@ -168,6 +187,10 @@ def torch_from_onnx(m: onnx.ModelProto, cfg: Config) -> Fish2Mesh:
         if key is None or key in new or tuple(wt.T.shape) != tuple(sd[key].shape):
             raise KeyError(f"initializer {node.input[1]} (node {node.name}): no unique parameter")
         new[key] = wt.T
+    # The training-only heatmap head (`heat`, run only when the forward is asked for
+    # heatmaps) is not in the exported graph; it keeps its initial values.
+    for k in [k for k in sd if k not in new and k.split(".")[0] == "heat"]:
+        new[k] = sd[k].numpy()
     missing = [k for k in sd if k not in new]
     if missing:
         raise KeyError(f"parameters not found in the graph: {missing}")
@@ -190,6 +213,8 @@ def ort_session(path: Path, threads: int = 1) -> ort.InferenceSession:
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.log_severity_level = 3  # the unused `fish2mesh.epe_table` initializer warns otherwise
+    if threads > 1:  # see OMP_WAIT_POLICY above: no spinning into the next engine's turn
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
 
 
@@ -491,7 +516,7 @@ def main(argv=None):
     m32 = onnx.load(str(f32_path))
     m8 = onnx.load(str(int8_path))
     meta = graph_meta(m32)
-    cfg = config_from_meta(meta)
+    cfg = config_from_meta(meta, m32)
     table = next(numpy_helper.to_array(i) for i in m32.graph.initializer if i.name == EPE_TABLE)
     image, epe, frame_ids = make_inputs(ROOT / a.recording, ROOT / a.remap, cfg, table, a.frames)
     tmp = Path(tempfile.mkdtemp(prefix="f2m_peers_"))
@@ -525,7 +550,7 @@ def main(argv=None):
     names = list(engines)
     graph_of = {"tract f32": a.f32, "tract f32, tract's ops": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
                 "onnxruntime int8": a.int8, "PyTorch f32 (eager)": "model.py, same weights"}
-    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's ops (softmax, LayerNorm, attention P V)",
+    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's ops (softmax, LayerNorm, attention P V, broadcast Add/Mul)",
                "tract f32, tract's ops": "ONNX f32, tract-optimised at load, tract's own ops only",
                "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised + the runtime's ops",
                "onnxruntime f32": "ONNX f32, ORT_ENABLE_ALL", "onnxruntime int8": "ONNX int8, ORT_ENABLE_ALL",
@@ -655,8 +680,8 @@ def main(argv=None):
         line += (f"; tract int8 / onnxruntime int8 = **{ti / oi:.2f}**; onnxruntime int8 / onnxruntime f32 = "
                  f"{oi / of:.2f}")
     tt = st["tract f32, tract's ops"]["median"]
-    line += (f". With tract's own ops throughout (`RowOps::Tract`: tract's softmax, LayerNorm and attention "
-             f"`P V` matmul instead of the runtime's, `f2m_runtime::infer::optimise`): "
+    line += (f". With tract's own ops throughout (`RowOps::Tract`: tract's softmax, LayerNorm, attention "
+             f"`P V` matmul and broadcasting `Add` / `Mul` instead of the runtime's, `f2m_runtime::infer::optimise`): "
              f"tract f32 / onnxruntime f32 = {tt / of:.2f}; the runtime's ops take tract f32 from {tt:.2f} to "
              f"{tf:.2f} ms ({tt / tf:.2f}x)")
     line += (f". tract int8 / tract f32 = {ti / tf:.2f}. PyTorch eager / tract f32 = "
@@ -709,7 +734,7 @@ def main(argv=None):
              f"{ci.get('Hypervisor vendor', 'none')}; SIMD: {', '.join(simd)}. {platform.platform()}.")
     L.append(f"* Versions: tract-onnx {cargo_lock_version('tract-onnx')} (Cargo.lock; {sh(['rustc', '--version'])}, "
              f"release profile), onnxruntime {ort.__version__} (CPUExecutionProvider, `ORT_ENABLE_ALL`, "
-             f"sequential), torch {torch.__version__}, numpy {np.__version__}, onnx {onnx.__version__}, "
+             f"sequential{', no spinning' if a.threads > 1 else ''}), torch {torch.__version__}, numpy {np.__version__}, onnx {onnx.__version__}, "
              f"Python {platform.python_version()}. Pinned: `benches/peers/requirements.txt`.")
     L.append(f"* PyTorch weights: {torch_src}.")
     L.append(f"* Inputs: frames {frame_ids} of `{a.recording}` through `{a.remap}`; the EPE from the graph's "

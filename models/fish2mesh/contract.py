@@ -62,6 +62,9 @@ META_OFFICIAL_CONFIG = "fish2mesh.official_config"
 META_SOURCE_SHA256 = "fish2mesh.source_sha256"
 META_QUANT = "fish2mesh.quant"
 META_WEIGHTS = "fish2mesh.weights"
+# The whole training Config as JSON (tools rebuild the eager model from it, e.g. the peer
+# benchmark); informational: the runtime neither reads it nor hashes it into the model id.
+META_CONFIG = "fish2mesh.config"
 EPE_KINDS = ("sphere", "learned2d", "image", "none")
 OUTPUT_PARAMS157, OUTPUT_ROTMAT229 = "params157", "rotmat229"
 

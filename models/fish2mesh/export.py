@@ -10,6 +10,7 @@ tract check (`cargo run --release -p f2m-runtime --example tract_latency -- <onn
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -34,6 +35,7 @@ def metadata(cfg: Config) -> dict[str, str]:
         C.META_EPE: cfg.epe,
         C.META_EPE_BINS: str(cfg.epe_bins),
         C.META_EPE_DIM: str(cfg.dim),
+        C.META_CONFIG: json.dumps(dataclasses.asdict(cfg), sort_keys=True),
     }
 
 

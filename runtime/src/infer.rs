@@ -24,8 +24,10 @@ use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::prelude::*;
 
 mod attn;
+mod bcast;
 mod rows;
 pub use attn::{accelerate_einsums, SmallBatchMatMul};
+pub use bcast::{accelerate_broadcast, Bin, BroadcastBin};
 pub use rows::{accelerate, Accelerated, RowLayerNorm, RowSoftmax};
 
 /// Length of the `params` output of the `params157` form (the graph contract's constant,
@@ -298,7 +300,8 @@ fn compiled_model_id(m: &TypedModel) -> Option<u64> {
 /// The plan the runtime runs: tract's declutter passes (unless `decluttered` already),
 /// then with [`RowOps::Runtime`] window attention's small batched matmuls as
 /// [`SmallBatchMatMul`] ([`accelerate_einsums`]), tract's codegen, and the short-row
-/// softmax and LayerNorm ([`accelerate`]). Returns the model and what was replaced.
+/// softmax and LayerNorm ([`accelerate`]), then the broadcasting `Add` / `Mul` tract left
+/// generic ([`accelerate_broadcast`]). Returns the model and what was replaced.
 pub fn optimise(mut typed: TypedModel, decluttered: bool, row_ops: RowOps) -> TractResult<(TypedModel, Accelerated)> {
     if !decluttered {
         typed.declutter()?;
@@ -307,6 +310,9 @@ pub fn optimise(mut typed: TypedModel, decluttered: bool, row_ops: RowOps) -> Tr
     typed.optimize()?;
     let mut n = if row_ops == RowOps::Runtime { accelerate(&mut typed)? } else { Accelerated::default() };
     n.batch_matmul = batch_matmul;
+    if row_ops == RowOps::Runtime {
+        n.broadcast = accelerate_broadcast(&mut typed)?;
+    }
     Ok((typed, n))
 }
 

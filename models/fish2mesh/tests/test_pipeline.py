@@ -4,6 +4,7 @@ with onnxruntime parity, quantisation, and tract parity through the runtime's
 `tract_latency` example (built by `cargo test --workspace --release`)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -174,6 +175,8 @@ def test_tiny_export_matches_onnxruntime(tmp_path, over):
     assert list(meta)[:8] == [C.META_FORMAT, C.META_VARIANT, C.META_INPUT_HW, C.META_PATCH, C.META_FOV_DEG,
                               C.META_EPE, C.META_EPE_BINS, C.META_EPE_DIM]
     assert meta[C.META_VARIANT] == "tiny" and C.input_hw(meta) == TINY.input_hw
+    # the whole config, for tools that rebuild the eager model (benches/peers/run.py)
+    assert json.loads(meta[C.META_CONFIG]) == json.loads(json.dumps(dataclasses.asdict(m.cfg)))
     assert [i.name for i in g.graph.input] == [C.INPUT_IMAGE, C.INPUT_EPE]
     names = m.output_names()
     assert [o.name for o in g.graph.output] == names

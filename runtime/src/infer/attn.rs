@@ -184,11 +184,32 @@ impl EvalOp for SmallBatchMatMul {
                     }
                     Ok(())
                 })?;
-            } else {
-                for bi in 0..total {
-                    let (oa, ob, oc) = offsets(bi);
-                    matmul(&g, &av[oa..], &bv[ob..], &mut cv[oc..]);
-                }
+            } else if g.m > 0 && g.n > 0 {
+                // C's batch elements interleave (e.g. heads inside tokens, `[B, N, heads, d]`,
+                // where the graph's transpose was folded into the product): each element
+                // still owns its own m rows of n, disjoint from every other element's, so
+                // the elements split across the pool too, each writing only its rows.
+                let len = cv.len();
+                let last = |oc: usize| oc + (g.m - 1) * g.c_m + g.n;
+                ensure!(total == 0 || last(offsets(total - 1).2) <= len, "P V output rows out of the C buffer");
+                let c0 = SendPtr(cv.as_mut_ptr());
+                let mut units = vec![(); total]; // zero-sized: no allocation
+                let work = total * block * g.k;
+                multithread::par_chunks_mut(&mut units, 1, work, |first, chunk| {
+                    for bi in first..first + chunk.len() {
+                        let (oa, ob, oc) = offsets(bi);
+                        ensure!(last(oc) <= len, "P V output rows out of the C buffer");
+                        for i in 0..g.m {
+                            // SAFETY: in bounds (checked above); row i of element bi is written
+                            // by this element only (C's batch and m axes are distinct axes of
+                            // a fresh natural-strided tensor, so no two (bi, i) share a row).
+                            let cr = unsafe { std::slice::from_raw_parts_mut(c0.at(oc + i * g.c_m), g.n) };
+                            let row = Geometry { m: 1, ..g };
+                            matmul(&row, &av[oa + i * g.a_m..], &bv[ob..], cr);
+                        }
+                    }
+                    Ok(())
+                })?;
             }
         }
         Ok(tvec!(c.into_tvalue()))
@@ -226,6 +247,22 @@ impl TypedOp for SmallBatchMatMul {
 }
 
 /// One batch element's sizes and element strides.
+/// C's base pointer, shared by the pool's workers (each writes only its own rows).
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+// SAFETY: used only to form disjoint row slices, one writer per row (see `eval`).
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+
+impl SendPtr {
+    /// # Safety
+    /// `off` within the buffer the pointer came from.
+    unsafe fn at(self, off: usize) -> *mut f32 {
+        unsafe { self.0.add(off) }
+    }
+}
+
+#[derive(Clone, Copy)]
 struct Geometry {
     m: usize,
     n: usize,
@@ -339,11 +376,15 @@ mod tests {
     }
 
     /// Each layout against tract's own EinSum on the same operands: `P V` (B and C along
-    /// n; with tract's size-1 axes; two batch axes) replaced, and those left to tract:
-    /// `Q K^T` (B along k), a transposed output, too big, a single batch element.
+    /// n; with tract's size-1 axes; two batch axes; heads interleaved inside C's tokens, as
+    /// in the authors' graph) replaced, and those left to tract: `Q K^T` (B along k), a
+    /// transposed output, too big, a single batch element. Replaced ones also run on a
+    /// two-thread pool (the rows split across it), with the same result.
     #[test]
     fn small_batched_matmuls_agree_with_tracts_einsum() {
-        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 8] = [
+        use tract_onnx::tract_core::tract_linalg::multithread::{multithread_tract_scope, Executor};
+        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 9] = [
+            ("whij,whjc->wihc", vec![64, 3, 16, 16], vec![64, 3, 16, 16], true),
             ("amdbk,ancbk->amn", vec![64, 16, 1, 1, 32], vec![64, 16, 1, 1, 32], false),
             ("amk,akcbn->amn", vec![64, 16, 16], vec![64, 16, 1, 1, 32], true),
             ("wik,wjk->wij", vec![64, 16, 32], vec![64, 16, 32], false),
@@ -370,11 +411,16 @@ mod tests {
             let tb = Tensor::from_shape(&sb, &values(sb.iter().product(), 4)).unwrap();
             let inputs = tvec![ta.into_tvalue(), tb.into_tvalue()];
             let want = reference.into_runnable().unwrap().run(inputs.clone()).unwrap();
-            let got = fast.into_runnable().unwrap().run(inputs).unwrap();
+            let plan = fast.into_runnable().unwrap();
+            let got = plan.run(inputs.clone()).unwrap();
             assert_eq!(want[0].shape(), got[0].shape(), "{expr}");
             let (w, g) = (want[0].to_plain_array_view::<f32>().unwrap(), got[0].to_plain_array_view::<f32>().unwrap());
             let err = w.iter().zip(g.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
             assert!(err < 1e-5, "{expr}: max abs {err}");
+            if replaced {
+                let pooled = multithread_tract_scope(Executor::multithread(2), || plan.run(inputs)).unwrap();
+                assert_eq!(got[0], pooled[0], "{expr}: two threads differ from one");
+            }
         }
     }
 }

@@ -38,6 +38,9 @@ pub struct Accelerated {
     /// Small batched matmuls (window attention) run as `SmallBatchMatMul`
     /// (`accelerate_einsums`, before codegen; not counted by [`accelerate`]).
     pub batch_matmul: usize,
+    /// Broadcasting f32 `Add` / `Mul` run as `BroadcastBin` (`accelerate_broadcast`,
+    /// after [`accelerate`]; not counted by it).
+    pub broadcast: usize,
 }
 
 /// Replace, in an optimised model, every f32 `Softmax` over one axis by [`RowSoftmax`]
