@@ -14,9 +14,14 @@ SPLITS="--split test_dr --split test_heldout_style --split test_heldout_lens --s
 mkdir -p "$OUT"
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 
-echo "== error head (train_conf.py) on $S/ema.pt"
+# The error head's training frames: the newest 30 complete shards unless CONF_SPLITS names
+# others (shard numbers differ between machines: the stream continues from the newest it finds).
+NEWEST=$(ls -d $D/stream_*/meta.json 2>/dev/null | sort | tail -n 30 | xargs -r -n1 dirname | xargs -r -n1 basename | paste -sd, -)
+CONF_SPLITS=${CONF_SPLITS:-$NEWEST}
+[ -n "$CONF_SPLITS" ] || { echo "reship: no complete stream_* shards under $D (models/README.md renders them)" >&2; exit 1; }
+echo "== error head (train_conf.py) on $S/ema.pt, frames of $CONF_SPLITS"
 $PY -m models.fish2mesh.train_conf --ckpt $S/ema.pt --data $D --threads 2 \
-    --splits "${CONF_SPLITS:-stream_0007*,stream_0008*,stream_0009*}" --val-split val_dr \
+    --splits "$CONF_SPLITS" --val-split val_dr \
     --cache $S/conf_features.npz --out $S/ema_conf.pt | tee "$OUT/conf_fit.json"
 
 echo "== export + onnxruntime and tract checks"

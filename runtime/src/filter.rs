@@ -60,10 +60,11 @@ pub struct FilterParams {
 
 impl FilterParams {
     /// The defaults of the OSC links (`docs/interop.md`): chosen on 30 fps synthetic clips
-    /// (`f2m eval --filter`) for at least halving the joint jitter at a cost of at most a
-    /// few millimetres of MPJPE.
+    /// of validation subjects (`f2m eval --filter`) for at least halving the joint jitter
+    /// with the least MPJPE cost; the test-split clip of `tools/tests/filter_eval.rs`
+    /// checks them.
     pub const DEFAULT: FilterParams = FilterParams {
-        joints: OneEuroParams { min_cutoff_hz: 1.5, beta: 1.0, d_cutoff_hz: 1.0 },
+        joints: OneEuroParams { min_cutoff_hz: 2.5, beta: 3.0, d_cutoff_hz: 1.0 },
         rotations: OneEuroParams { min_cutoff_hz: 1.5, beta: 0.5, d_cutoff_hz: 1.0 },
         reset_gap_ns: 500_000_000,
     };
