@@ -36,6 +36,15 @@ def shard_dirs(data: str, prefix: str) -> list[tuple[int, str]]:
     return sorted(out)
 
 
+def newest_logged(log: str, prefix: str) -> int:
+    """The highest `<prefix>_<n>` shard number the training log mentions (-1 if none or no log)."""
+    if not os.path.isfile(log):
+        return -1
+    with open(log, encoding="utf-8", errors="replace") as f:
+        nums = [int(n) for n in re.findall(rf"\b{re.escape(prefix)}_(\d+)\b", f.read())]
+    return max(nums, default=-1)
+
+
 def render(a, k: int) -> str:
     d = os.path.join(a.data, f"{a.prefix}_{k:05d}")
     lens = a.lens[k % len(a.lens)]
@@ -69,13 +78,18 @@ def main(argv=None):
     ap.add_argument("--keep", type=int, default=48)
     ap.add_argument("--interval-s", type=float, default=90.0, help="pause between shards")
     ap.add_argument("--once", type=int, default=0, help="render this many shards and exit")
-    ap.add_argument("--start", type=int, default=None, help="first shard index (default: after the newest)")
+    ap.add_argument("--start", type=int, default=None,
+                    help="first shard index (default: after the newest on disk, or on a machine "
+                         "with none, after the newest the training log names)")
+    ap.add_argument("--log", default="models/fish2mesh/state/edge/log.jsonl",
+                    help="the resumable run's log: its shard names keep a new machine from "
+                         "re-rendering subjects the run has already trained on")
     a = ap.parse_args(argv)
     for l in a.lens:
         if not os.path.isfile(l):
             raise SystemExit(f"--lens {l}: no such calibration file")
     have = shard_dirs(a.data, a.prefix)
-    k = a.start if a.start is not None else (have[-1][0] + 1 if have else 0)
+    k = a.start if a.start is not None else (have[-1][0] + 1 if have else newest_logged(a.log, a.prefix) + 1)
     done = 0
     while True:
         render(a, k)

@@ -537,11 +537,23 @@ def main(argv=None):
         if rank == 0:
             save(last, model, ema, opt, state, cfg, a, rng)
 
+    # The step the pool was last read for. (Comparing with `state["step"]` instead, as this
+    # loop once did, never reloaded: `checkpoint()` moves that to the current step every
+    # `--ckpt-every` steps, a divisor of `--reload-every` in every run, so new shards
+    # reached the pool only when the process restarted.)
+    loaded_at = step
     try:
         while step < a.steps and not stop["now"]:
-            if a.reload_every and step % a.reload_every == 0 and step > state["step"]:
+            if a.reload_every and step % a.reload_every == 0 and step > loaded_at:
+                loaded_at = step
                 try:
                     train = load_train(a)
+                    if rank == 0:
+                        print(f"step {step}: pool {train.parts[0]} .. {train.parts[-1]} ({len(train.parts)} shards)",
+                              flush=True)
+                        if log:  # the newest shard trained on is what `stream.py` continues after
+                            log.write(json.dumps({"kind": "pool", "step": step, "first": train.parts[0],
+                                                  "last": train.parts[-1], "n_shards": len(train.parts)}) + "\n")
                 except (OSError, ValueError) as e:  # a shard removed or half-written: keep the old pool
                     print(f"step {step}: keeping the current shards ({e})", flush=True)
             # Each step draws a fresh random batch (data position = the RNG state; with a

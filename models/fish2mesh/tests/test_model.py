@@ -100,6 +100,25 @@ def test_training_runs_checkpoints_and_resumes(tmp_path):
     assert ck["step"] == 7 and ck["images"] == 56
 
 
+def test_the_pool_takes_new_shards_while_training(tmp_path, monkeypatch):
+    # `--reload-every` a multiple of `--ckpt-every` (as in run_edge.sh): the pool is read
+    # again every `--reload-every` steps, so shards rendered meanwhile join without a restart.
+    data = str(tmp_path / "data")
+    write_split(data, "shard_000", 24, 0)
+    write_split(data, "shard_001", 24, 1)
+    write_split(data, "val", 16, 2)
+    loads = []
+    real = T.load_train
+    monkeypatch.setattr(T, "load_train", lambda a: loads.append(1) or real(a))
+    args = ["--data", data, "--train-splits", "shard_*", "--pool-shards", "1", "--reload-every", "2",
+            "--out", str(tmp_path / "run"), "--batch", "8", "--threads", "1", "--ckpt-every", "2",
+            "--val-every", "100", "--val-n", "16", "--train-eval-n", "8", "--warmup", "2", "--log-every", "1"]
+    assert T.main(args + ["--steps", "6"]) == 0
+    assert len(loads) == 3  # at the start, then at steps 2 and 4
+    ck = torch.load(str(tmp_path / "run" / "last.pt"), weights_only=False)
+    assert ck["step"] == 6 and ck["shards"] == ["shard_001"]
+
+
 def test_grown_heads_compute_what_the_old_model_did():
     # `--init --init-continue` grows a trained model by the per-joint pooling head: the new
     # trunk columns start at zero, so the grown model's outputs are the old ones.
