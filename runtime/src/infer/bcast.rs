@@ -67,12 +67,16 @@ pub fn accelerate_broadcast(model: &mut TypedModel) -> TractResult<usize> {
         if fa.datum_type != f32::datum_type() || fb.datum_type != f32::datum_type() || sa == sb {
             continue;
         }
-        // One operand must already have the output's shape (it is the one written).
-        match broadcast_shape(&sa, &sb) {
-            Some(out) if *out == *sa || *out == *sb => {}
+        // One operand must already have the output's shape (it is the one written). Shapes
+        // are fixed, so the walk is planned here, once.
+        let full = match broadcast_shape(&sa, &sb) {
+            Some(out) if *out == *sa => 0,
+            Some(out) if *out == *sb => 1,
             _ => continue,
-        }
-        model.nodes[id].op = Box::new(BroadcastBin { bin });
+        };
+        let (out, other) = if full == 0 { (sa, sb) } else { (sb, sa) };
+        let walk = Walk::plan(&out, &other);
+        model.nodes[id].op = Box::new(BroadcastBin { bin, full, out: out.into(), other: other.into(), walk });
         n += 1;
     }
     Ok(n)
@@ -81,9 +85,8 @@ pub fn accelerate_broadcast(model: &mut TypedModel) -> TractResult<usize> {
 /// The broadcast (numpy / ONNX rules) of two shapes, or `None` where they do not broadcast.
 fn broadcast_shape(a: &[usize], b: &[usize]) -> Option<TVec<usize>> {
     let rank = a.len().max(b.len());
-    let pad = |s: &[usize], i: usize| if i + s.len() >= rank { s[i + s.len() - rank] } else { 1 };
     (0..rank)
-        .map(|i| match (pad(a, i), pad(b, i)) {
+        .map(|i| match (padded(a, rank, i), padded(b, rank, i)) {
             (x, y) if x == y => Some(x),
             (1, y) => Some(y),
             (x, 1) => Some(x),
@@ -92,10 +95,15 @@ fn broadcast_shape(a: &[usize], b: &[usize]) -> Option<TVec<usize>> {
         .collect()
 }
 
+/// Axis `i` of `s` with leading axes of size 1 added up to `rank`.
+fn padded(s: &[usize], rank: usize, i: usize) -> usize {
+    if i + s.len() >= rank { s[i + s.len() - rank] } else { 1 }
+}
+
 /// How the output is walked: `outer` runs of `run` elements; `full` is the operand with the
 /// output's shape (read at the run's own offset), `other` the broadcast one, read at
 /// `offsets[r]` for run `r`, either as `run` contiguous values (`other_run`) or one value.
-#[derive(Debug, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 struct Walk {
     run: usize,
     other_run: bool,
@@ -107,7 +115,7 @@ impl Walk {
     /// `full` has the output's shape `out`; `other` broadcasts to it (same rank, padded).
     fn plan(out: &[usize], other: &[usize]) -> Walk {
         let rank = out.len();
-        let pad: TVec<usize> = (0..rank).map(|i| if i + other.len() >= rank { other[i + other.len() - rank] } else { 1 }).collect();
+        let pad: TVec<usize> = (0..rank).map(|i| padded(other, rank, i)).collect();
         // Trailing axes where `other` matches the output (contiguous runs in both) ...
         let mut same = 0;
         while same < rank && pad[rank - 1 - same] == out[rank - 1 - same] {
@@ -145,10 +153,15 @@ impl Walk {
     }
 }
 
-/// f32 `a (op) b` with numpy broadcasting, one operand of the output's shape.
+/// f32 `a (op) b` with numpy broadcasting, one operand of the output's shape (input
+/// `full`, written in place); the walk over the other is planned at load.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct BroadcastBin {
     pub bin: Bin,
+    full: usize,
+    out: TVec<usize>,
+    other: TVec<usize>,
+    walk: Walk,
 }
 
 impl Op for BroadcastBin {
@@ -166,27 +179,28 @@ impl EvalOp for BroadcastBin {
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let (a, b) = args_2!(inputs);
-        let out = broadcast_shape(a.shape(), b.shape())
-            .with_context(|| format!("shapes {:?} and {:?} do not broadcast", a.shape(), b.shape()))?;
-        // The operand written is the one with the output's shape (tract hands its buffer
-        // over when no other node reads it, so nothing is allocated).
-        let (full, other) = match (a.shape() == &*out, b.shape() == &*out) {
-            (true, _) => (a, b),
-            (false, true) => (b, a),
-            (false, false) => bail!("F2mBroadcastBin: neither {:?} nor {:?} has the output's shape {out:?}", a.shape(), b.shape()),
-        };
+        let (full, other) = if self.full == 0 { (a, b) } else { (b, a) };
+        ensure!(
+            full.shape() == &*self.out && other.shape() == &*self.other,
+            "F2mBroadcastBin planned for {:?} and {:?}, given {:?} and {:?}",
+            self.out,
+            self.other,
+            full.shape(),
+            other.shape()
+        );
+        // tract hands the written operand's buffer over when no other node reads it, so
+        // nothing is allocated.
         let t = full.into_tensor();
-        Ok(tvec!(eval_into(self.bin, t, &other)?.into_tvalue()))
+        Ok(tvec!(eval_into(self.bin, &self.walk, t, &other)?.into_tvalue()))
     }
 }
 
 /// In place: `t = t (op) other`, `other` broadcasting to `t`'s shape.
-fn eval_into(bin: Bin, mut t: Tensor, other: &Tensor) -> TractResult<Tensor> {
+fn eval_into(bin: Bin, walk: &Walk, mut t: Tensor, other: &Tensor) -> TractResult<Tensor> {
     ensure!(
         t.strides() == &*Tensor::natural_strides(t.shape()) && other.strides() == &*Tensor::natural_strides(other.shape()),
         "broadcast op on a strided tensor"
     );
-    let walk = Walk::plan(t.shape(), other.shape());
     let ov = other.to_plain_array_view::<f32>()?;
     let ov = ov.as_slice().context("broadcast operand not contiguous")?;
     {
@@ -217,12 +231,8 @@ fn eval_into(bin: Bin, mut t: Tensor, other: &Tensor) -> TractResult<Tensor> {
 }
 
 impl TypedOp for BroadcastBin {
-    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        let (Some(a), Some(b)) = (inputs[0].shape.as_concrete(), inputs[1].shape.as_concrete()) else {
-            bail!("F2mBroadcastBin needs concrete shapes")
-        };
-        let out = broadcast_shape(a, b).with_context(|| format!("shapes {a:?} and {b:?} do not broadcast"))?;
-        Ok(tvec!(f32::fact(&*out)))
+    fn output_facts(&self, _inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        Ok(tvec!(f32::fact(&*self.out)))
     }
     as_op!();
 }
