@@ -550,7 +550,7 @@ def main(argv=None):
     names = list(engines)
     graph_of = {"tract f32": a.f32, "tract f32, tract's ops": a.f32, "tract int8": a.int8, "onnxruntime f32": a.f32,
                 "onnxruntime int8": a.int8, "PyTorch f32 (eager)": "model.py, same weights"}
-    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's ops (softmax, LayerNorm, attention P V, broadcast Add/Mul)",
+    form_of = {"tract f32": "ONNX f32, tract-optimised at load + the runtime's ops (Linear layers with bias and GELU, softmax, LayerNorm, attention P V, broadcast Add/Mul)",
                "tract f32, tract's ops": "ONNX f32, tract-optimised at load, tract's own ops only",
                "tract int8": "ONNX int8 (QLinearMatMul), tract-optimised + the runtime's ops",
                "onnxruntime f32": "ONNX f32, ORT_ENABLE_ALL", "onnxruntime int8": "ONNX int8, ORT_ENABLE_ALL",
@@ -680,7 +680,7 @@ def main(argv=None):
         line += (f"; tract int8 / onnxruntime int8 = **{ti / oi:.2f}**; onnxruntime int8 / onnxruntime f32 = "
                  f"{oi / of:.2f}")
     tt = st["tract f32, tract's ops"]["median"]
-    line += (f". With tract's own ops throughout (`RowOps::Tract`: tract's softmax, LayerNorm, attention "
+    line += (f". With tract's own ops throughout (`RowOps::Tract`: tract's Linear matmuls, bias and GELU, softmax, LayerNorm, attention "
              f"`P V` matmul and broadcasting `Add` / `Mul` instead of the runtime's, `f2m_runtime::infer::optimise`): "
              f"tract f32 / onnxruntime f32 = {tt / of:.2f}; the runtime's ops take tract f32 from {tt:.2f} to "
              f"{tf:.2f} ms ({tt / tf:.2f}x)")

@@ -25,9 +25,11 @@ use tract_onnx::prelude::*;
 
 mod attn;
 mod bcast;
+mod linear;
 mod rows;
 pub use attn::{accelerate_einsums, SmallBatchMatMul};
 pub use bcast::{accelerate_broadcast, Bin, BroadcastBin};
+pub use linear::{accelerate_linear, Backend as LinearBackend, PackedLinear};
 pub use rows::{accelerate, Accelerated, RowLayerNorm, RowSoftmax};
 
 /// Length of the `params` output of the `params157` form (the graph contract's constant,
@@ -307,9 +309,11 @@ pub fn optimise(mut typed: TypedModel, decluttered: bool, row_ops: RowOps) -> Tr
         typed.declutter()?;
     }
     let batch_matmul = if row_ops == RowOps::Runtime { accelerate_einsums(&mut typed)? } else { 0 };
+    let linear = if row_ops == RowOps::Runtime { accelerate_linear(&mut typed, None)? } else { 0 };
     typed.optimize()?;
     let mut n = if row_ops == RowOps::Runtime { accelerate(&mut typed)? } else { Accelerated::default() };
     n.batch_matmul = batch_matmul;
+    n.linear = linear;
     if row_ops == RowOps::Runtime {
         n.broadcast = accelerate_broadcast(&mut typed)?;
     }
@@ -612,6 +616,35 @@ mod tests {
     /// Two intra-op threads compute what one does (the fixture edge graph with random
     /// weights: real attention, matmuls above tract's threading gates); 0 and too many
     /// threads are refused by value.
+    #[test]
+    fn the_runtimes_ops_agree_with_tracts_on_the_whole_edge_graph() {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/random_edge.onnx");
+        let shapes = Shapes { input_h: 128, input_w: 128, epe: Some((1024, 32)) };
+        // What the runtime's plan replaces: every Linear layer where this host has a kernel.
+        let (_, n) = optimise(typed_from_onnx(&path, shapes).unwrap(), false, RowOps::Runtime).unwrap();
+        assert!(n.softmax > 0 && n.layer_norm > 0 && n.batch_matmul > 0, "{n:?}");
+        if LinearBackend::detect().is_some() {
+            assert!(n.linear >= 40, "{n:?}: the edge graph's qkv, proj, fc1, fc2, merges and heads");
+        } else {
+            assert_eq!(n.linear, 0);
+        }
+        let epe: Vec<f32> = (0..1024 * 32).map(|i| ((i * 7919) % 1000) as f32 / 5000.0 - 0.1).collect();
+        let mut outs = vec![];
+        for ops in [RowOps::Runtime, RowOps::Tract] {
+            let mut e = Engine::load_with(&path, shapes, ops).unwrap();
+            e.set_epe(&epe).unwrap();
+            for (i, v) in e.image_mut().unwrap().iter_mut().enumerate() {
+                *v = ((i * 104_729) % 2001) as f32 / 1000.0 - 1.0;
+            }
+            let mut p = vec![0.0f32; e.n_params()];
+            e.run(&mut p).unwrap();
+            outs.push(p);
+        }
+        let scale = outs[1].iter().fold(0f32, |m, v| m.max(v.abs()));
+        let diff = outs[0].iter().zip(&outs[1]).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(scale > 0.0 && diff <= 1e-5 * scale, "runtime's ops differ from tract's by {diff} (scale {scale})");
+    }
+
     #[test]
     fn threads_change_no_output_and_bad_counts_are_refused() {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/random_edge.onnx");

@@ -41,6 +41,9 @@ pub struct Accelerated {
     /// Broadcasting f32 `Add` / `Mul` run as `BroadcastBin` (`accelerate_broadcast`,
     /// after [`accelerate`]; not counted by it).
     pub broadcast: usize,
+    /// Linear layers (a constant weight, with their bias) run as `PackedLinear`
+    /// (`accelerate_linear`, before tract's codegen; not counted by [`accelerate`]).
+    pub linear: usize,
 }
 
 /// Replace, in an optimised model, every f32 `Softmax` over one axis by [`RowSoftmax`]
