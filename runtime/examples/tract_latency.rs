@@ -271,6 +271,10 @@ fn main() -> Result<()> {
         return serve::main(std::env::args().skip(2).collect());
     }
     let a = parse_args()?;
+    // As the Engine does (its glibc thresholds); F2M_DEFAULT_MALLOC=1 leaves glibc's.
+    if std::env::var_os("F2M_DEFAULT_MALLOC").is_none() {
+        f2m_runtime::infer::tune_allocator();
+    }
     if a.threads > 1 {
         multithread::set_default_executor(multithread::Executor::multithread(a.threads));
     }

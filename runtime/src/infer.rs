@@ -57,14 +57,17 @@ pub enum GraphForm {
     Int8,
 }
 
-/// Which form tract runs faster on this CPU, and why (measured per host in
+/// Which form runs faster on this CPU, and why (measured per host in
 /// `models/edge/MODEL_CARD.md`, "Latency"):
 /// - aarch64: int8. tract's aarch64 int8 kernels use the dot-product instructions
-///   (SDOT: 4 MACs per lane per instruction, against 1 for f32 FMLA).
-/// - x86_64 with AVX-512 VNNI or AVX-VNNI: int8, on tract's VNNI kernels (within about
-///   10 % of f32 either way on the hosts measured, and the smaller graph).
-/// - other x86_64 (AVX2 only, e.g. AMD Zen 3): f32. tract's AVX2 int8 kernel
-///   (`avx2_mmm_i32_8x8`) ran the int8 graph at 189 ms against 11-15 ms for f32.
+///   (SDOT: 4 MACs per lane per instruction, against 1 for f32 FMLA); the runtime's own
+///   Linear kernels ([`PackedLinear`]) are x86-only, so f32 there is tract's.
+/// - x86_64 with AVX2 + FMA (every host measured): f32, its Linear layers on the runtime's
+///   register tiles ([`PackedLinear`]): 3.4 ms against 3.9 ms for int8 on tract's VNNI
+///   kernels on an AVX-512 VNNI host (AMD Zen 5, `tract_latency`, alternating, 2026-12-24),
+///   and exact where int8 is not. Without those kernels: int8 where VNNI is there (within
+///   about 10 % of tract's f32), else f32 (tract's AVX2 int8 kernel, `avx2_mmm_i32_8x8`,
+///   ran the int8 graph at 189 ms against 11-15 ms for f32).
 pub fn preferred_form() -> (GraphForm, &'static str) {
     #[cfg(target_arch = "aarch64")]
     {
@@ -72,7 +75,9 @@ pub fn preferred_form() -> (GraphForm, &'static str) {
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512vnni") {
+        if LinearBackend::detect().is_some() {
+            (GraphForm::F32, "x86_64: f32, its Linear layers on the runtime's AVX-512 / AVX2 kernels")
+        } else if std::arch::is_x86_feature_detected!("avx512vnni") {
             (GraphForm::Int8, "x86_64 with AVX-512 VNNI: int8 on tract's VNNI kernels")
         } else if std::arch::is_x86_feature_detected!("avxvnni") {
             (GraphForm::Int8, "x86_64 with AVX-VNNI: int8 on tract's VNNI kernels")
@@ -320,6 +325,30 @@ pub fn optimise(mut typed: TypedModel, decluttered: bool, row_ops: RowOps) -> Tr
     Ok((typed, n))
 }
 
+/// Keep the large blocks of freed intermediates in the heap for the next frame (glibc).
+///
+/// tract allocates every intermediate tensor inside `run` (it has no arena on CPU). glibc
+/// serves a block over its mmap threshold (128 KiB at first, raised as large blocks are
+/// freed) with a fresh `mmap` and gives freed memory back past its trim threshold, so each
+/// frame page-faulted its large intermediates (the edge graph's `[1024, 128]` activations,
+/// 512 KiB) in again. This fixes the mmap threshold at glibc's largest (32 MiB on 64-bit)
+/// and the trim threshold at 512 MiB, once per process: the heap then stays at the size of
+/// one inference's working set and is reused. Measured on the edge graph, single-threaded
+/// (`tract_latency`, AVX-512 host): 3.0 -> 2.7 ms median; the authors' graph 123 -> 111 ms.
+/// A no-op on other C libraries. Called by [`Engine::load_with`] and
+/// [`Engine::load_compiled`].
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        // SAFETY: mallopt only changes glibc's thresholds; both values are in its range.
+        ONCE.call_once(|| unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+        });
+    }
+}
+
 /// Whose softmax and LayerNorm an [`Engine`] runs ([`Engine::load_with`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RowOps {
@@ -340,6 +369,7 @@ impl Engine {
     /// ([`RowOps::Runtime`], what every binary uses) or tract's own ([`RowOps::Tract`],
     /// the peer benchmark's comparison).
     pub fn load_with(path: impl AsRef<Path>, shapes: Shapes, row_ops: RowOps) -> Result<Engine, EngineError> {
+        tune_allocator();
         let path = path.as_ref().to_path_buf();
         let load_err = |e: TractError| EngineError::Load { path: path.clone(), source: e };
         let expected_inputs = if shapes.epe.is_some() { 2 } else { 1 };
@@ -363,6 +393,7 @@ impl Engine {
     /// (`model_id`); otherwise from the ONNX file. Returns the engine and whether the
     /// compiled form was used, or why not (`Err(reason)`; `Ok` when none is there).
     pub fn load_compiled(onnx: impl AsRef<Path>, shapes: Shapes, model_id: u64) -> Result<(Engine, CompiledUse), EngineError> {
+        tune_allocator();
         let onnx = onnx.as_ref();
         let compiled = compiled_path(onnx);
         if onnx.extension().is_some_and(|e| e == "onnx") && compiled.is_file() {

@@ -199,6 +199,11 @@ impl EvalOp for SmallBatchMatMul {
                     for bi in first..first + chunk.len() {
                         let (oa, ob, oc) = offsets(bi);
                         ensure!(last(oc) <= len, "P V output rows out of the C buffer");
+                        // SAFETY: element bi's m rows (stride c_m, n each) lie in C (checked)
+                        // and are written by this element only (see below).
+                        if g.b_n == 1 && g.a_k == 1 && unsafe { super::linear::small_matmul_into(&av[oa..], g.a_m, g.m, g.k, &bv[ob..], g.b_k, g.n, c0.at(oc), g.c_m) } {
+                            continue;
+                        }
                         for i in 0..g.m {
                             // SAFETY: in bounds (checked above); row i of element bi is written
                             // by this element only (C's batch and m axes are distinct axes of
@@ -297,7 +302,9 @@ const LANES: usize = 8;
 
 #[inline(always)]
 fn matmul_generic(g: &Geometry, a: &[f32], b: &[f32], c: &mut [f32]) {
-    if g.b_n == 1 && g.c_n == 1 {
+    if g.b_n == 1 && g.c_n == 1 && g.a_k == 1 && super::linear::small_matmul(a, g.a_m, g.m, g.k, b, g.b_k, g.n, c, g.c_m) {
+        // Register tiles (`infer::linear`): the sums of a block of rows stay in registers.
+    } else if g.b_n == 1 && g.c_n == 1 {
         // B's and C's rows run along n: each output row is a sum of B's rows scaled by
         // A's entries, broadcast multiply-adds over whole rows. `c` arrives zeroed.
         for i in 0..g.m {
@@ -383,7 +390,9 @@ mod tests {
     #[test]
     fn small_batched_matmuls_agree_with_tracts_einsum() {
         use tract_onnx::tract_core::tract_linalg::multithread::{multithread_tract_scope, Executor};
-        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 9] = [
+        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 10] = [
+            // The authors' windows: 49 tokens (row tails of the register tiles), heads of 16.
+            ("whij,whjc->whic", vec![8, 3, 49, 49], vec![8, 3, 49, 16], true),
             ("whij,whjc->wihc", vec![64, 3, 16, 16], vec![64, 3, 16, 16], true),
             ("amdbk,ancbk->amn", vec![64, 16, 1, 1, 32], vec![64, 16, 1, 1, 32], false),
             ("amk,akcbn->amn", vec![64, 16, 16], vec![64, 16, 1, 1, 32], true),

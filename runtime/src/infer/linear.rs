@@ -202,6 +202,13 @@ impl EvalOp for PackedLinear {
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let a = args_1!(inputs);
+        Ok(tvec!(self.apply(&a)?.into_tvalue()))
+    }
+}
+
+impl PackedLinear {
+    /// The op on one input, its rows split across tract's intra-op pool.
+    fn apply(&self, a: &Tensor) -> TractResult<Tensor> {
         let sa = a.shape();
         let shape: TVec<usize> = match &self.rows {
             Some(map) => {
@@ -224,6 +231,9 @@ impl EvalOp for PackedLinear {
             let av = match view.as_slice() {
                 Some(s) => s,
                 None => {
+                    if std::env::var_os("F2M_DEBUG_LINEAR").is_some() {
+                        eprintln!("strided input {:?} strides {:?}", a.shape(), a.strides());
+                    }
                     copied = view.iter().copied().collect();
                     &copied
                 }
@@ -243,7 +253,7 @@ impl EvalOp for PackedLinear {
                 })?;
             }
         }
-        Ok(tvec!(c.into_tvalue()))
+        Ok(c)
     }
 }
 
@@ -268,6 +278,54 @@ struct RowMap {
     c_shape: TVec<usize>,
     /// Per output row (C's leading axes, in C's order), the input row (A's leading axes).
     from: Arc<Vec<u32>>,
+}
+
+/// `C = A B` for one small product of two computed operands with B's and C's rows along
+/// `n` (attention's `P V`, [`super::SmallBatchMatMul`]): A `m x k` with row stride `lda`
+/// and unit element stride, B `k x n` with row stride `ldb`, C `m x n` with row stride
+/// `ldc`, on this host's register tiles. `false` (nothing written) where no tile fits:
+/// no backend here, or `n` not one of its widths (16 or 32 with AVX-512F, 8 or 16 with
+/// AVX2), or a slice too short for the rows.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn small_matmul(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: &mut [f32], ldc: usize) -> bool {
+    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
+    if !fits(c.len(), m, ldc, n) {
+        return false;
+    }
+    // SAFETY: C's rows lie inside `c` (checked), which this call borrows exclusively.
+    unsafe { small_matmul_into(a, lda, m, k, b, ldb, n, c.as_mut_ptr(), ldc) }
+}
+
+/// [`small_matmul`] writing C through a pointer: for C's rows interleaved with other
+/// products' rows that other threads write at the same time.
+///
+/// # Safety
+/// `c` points to `m` rows of `n` writable f32 at stride `ldc`, which nothing else reads or
+/// writes during the call.
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: *mut f32, ldc: usize) -> bool {
+    static BACKEND: std::sync::OnceLock<Option<Backend>> = std::sync::OnceLock::new();
+    let Some(backend) = *BACKEND.get_or_init(Backend::detect) else { return false };
+    let widths: &[usize] = match backend {
+        Backend::Avx512 => &[16, 32],
+        Backend::Avx2 => &[8, 16],
+    };
+    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
+    if m == 0 || k == 0 || !widths.contains(&n) || !fits(a.len(), m, lda, k) || !fits(b.len(), k, ldb, n) {
+        return false;
+    }
+    match backend {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the backend's features were detected; A's and B's extents are checked
+        // above, C's are the caller's promise.
+        Backend::Avx512 => unsafe { x86::small_avx512(a.as_ptr(), lda, m, k, b.as_ptr(), ldb, n, c, ldc) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Backend::Avx2 => unsafe { x86::small_avx2(a.as_ptr(), lda, m, k, b.as_ptr(), ldb, n, c, ldc) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => return false,
+    }
+    true
 }
 
 /// The Linear layer an `EinSum` node computes, if it is one: a computed f32 A whose
@@ -659,6 +717,7 @@ mod x86 {
     unsafe fn tile<V: Lanes, const R: usize, const P: usize>(
         a: &[*const f32; 8],
         bp: *const f32,
+        ldb: usize,
         k: usize,
         bias: *const f32,
         gelu_after: bool,
@@ -668,7 +727,7 @@ mod x86 {
         unsafe {
             let mut acc = [[V::zero(); P]; R];
             for kk in 0..k {
-                let row = bp.add(kk * P * V::W);
+                let row = bp.add(kk * ldb);
                 let mut b = [V::zero(); P];
                 for (p, bv) in b.iter_mut().enumerate() {
                     *bv = V::load(row.add(p * V::W));
@@ -733,13 +792,13 @@ mod x86 {
                     macro_rules! rows {
                         ($($r:literal)*) => {
                             match mr {
-                                $($r => tile::<V, $r, P>(ap, bp, k, bi, gelu_after, dst, ldc),)*
+                                $($r => tile::<V, $r, P>(ap, bp, nr, k, bi, gelu_after, dst, ldc),)*
                                 _ => unreachable!(),
                             }
                         };
                     }
                     if mr == MR {
-                        tile::<V, MR, P>(ap, bp, k, bi, gelu_after, dst, ldc);
+                        tile::<V, MR, P>(ap, bp, nr, k, bi, gelu_after, dst, ldc);
                     } else {
                         rows!(1 2 3 4 5 6 7);
                     }
@@ -752,6 +811,67 @@ mod x86 {
                 }
             }
             r0 += mr;
+        }
+    }
+
+    /// `C = A B` for a small product of two computed operands (attention's `P V`): A `m x k`
+    /// (row stride `lda`, unit element stride), B `k x (P * W)` (row stride `ldb`), C
+    /// (row stride `ldc`), by the same tiles with B's rows read in place.
+    #[inline(always)]
+    unsafe fn small<V: Lanes, const MR: usize, const P: usize>(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize) {
+        let zero = [0f32; 32];
+        let mut r0 = 0;
+        while r0 < m {
+            let mr = MR.min(m - r0);
+            let mut ap = [a; 8];
+            for (r, p) in ap.iter_mut().enumerate().take(mr) {
+                *p = unsafe { a.add((r0 + r) * lda) };
+            }
+            let ap = &ap;
+            // SAFETY: the caller checked A, B and C hold these rows.
+            unsafe {
+                let dst = c.add(r0 * ldc);
+                macro_rules! rows {
+                    ($($r:literal)*) => {
+                        match mr {
+                            $($r => tile::<V, $r, P>(ap, b, ldb, k, zero.as_ptr(), false, dst, ldc),)*
+                            _ => unreachable!(),
+                        }
+                    };
+                }
+                if mr == MR {
+                    tile::<V, MR, P>(ap, b, ldb, k, zero.as_ptr(), false, dst, ldc);
+                } else {
+                    rows!(1 2 3 4 5 6 7);
+                }
+            }
+            r0 += mr;
+        }
+    }
+
+    /// # Safety
+    /// AVX-512F present; `n` is 16 or 32; the slices hold the rows (see [`small`]).
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn small_avx512(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, n: usize, c: *mut f32, ldc: usize) {
+        unsafe {
+            match n {
+                16 => small::<Z, 8, 1>(a, lda, m, k, b, ldb, c, ldc),
+                32 => small::<Z, 8, 2>(a, lda, m, k, b, ldb, c, ldc),
+                _ => unreachable!(),
+            }
+        }
+    }
+
+    /// # Safety
+    /// AVX2 and FMA present; `n` is 8 or 16; the slices hold the rows (see [`small`]).
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn small_avx2(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, n: usize, c: *mut f32, ldc: usize) {
+        unsafe {
+            match n {
+                8 => small::<Y, 6, 1>(a, lda, m, k, b, ldb, c, ldc),
+                16 => small::<Y, 6, 2>(a, lda, m, k, b, ldb, c, ldc),
+                _ => unreachable!(),
+            }
         }
     }
 
@@ -894,6 +1014,33 @@ mod tests {
                 }
                 println!("{backend:?} {rows}x{k}x{n}: {:.1} us, {:.1} GFLOP/s", best * 1e6, 2.0 * (rows * k * n) as f64 / best / 1e9);
             }
+        }
+    }
+
+    /// Two threads against one through `eval` (the pool split), on the authors' graph's
+    /// shapes; a measurement, not a check.
+    #[test]
+    #[ignore]
+    fn linear_thread_timing() {
+        use tract_onnx::tract_core::tract_linalg::multithread::{multithread_tract_scope, Executor};
+        let mut s = 1u64;
+        let pool = Executor::MultiThread(std::sync::Arc::new(rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap()));
+        for &(rows, k, n) in &[(3136, 96, 288), (3136, 96, 384), (3136, 384, 96), (784, 192, 768), (196, 384, 1536), (64, 128, 512)] {
+            let a = Tensor::from_shape(&[rows, k], &(0..rows * k).map(|_| rnd(&mut s)).collect::<Vec<_>>()).unwrap();
+            let w = Tensor::from_shape(&[k, n], &(0..k * n).map(|_| rnd(&mut s)).collect::<Vec<_>>()).unwrap();
+            let op = PackedLinear::new(Backend::detect().unwrap(), &w, true, None).unwrap();
+            let time = || {
+                let mut best = f64::MAX;
+                for _ in 0..20 {
+                    let t = std::time::Instant::now();
+                    let _ = op.apply(&a).unwrap();
+                    best = best.min(t.elapsed().as_secs_f64());
+                }
+                best
+            };
+            let one = time();
+            let two = multithread_tract_scope(pool.clone(), time);
+            println!("{rows}x{k}x{n}: 1 thread {:.0} us, 2 threads {:.0} us ({:.2}x)", one * 1e6, two * 1e6, one / two);
         }
     }
 }
