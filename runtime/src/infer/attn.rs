@@ -1,17 +1,20 @@
-//! Window attention's small batched matmul `softmax(Q K^T) V` (over 64, 32 or 16 windows
-//! of 16 tokens), computed by the runtime instead of tract: [`accelerate_einsums`]
-//! replaces, in a decluttered model, every f32 `EinSum` of two computed operands that is
-//! a batched matmul with a small per-batch product, B and C running along the output's
-//! columns, by a [`SmallBatchMatMul`] (`Q K^T`, whose B runs along the reduced axis, stays
-//! tract's: its packed kernel measured faster there, `attn_timing` below).
+//! Window attention's small batched matmuls `Q K^T` and `softmax(.) V` (over 64, 32 or 16
+//! windows of 16 tokens in the edge graph, 256 .. 4 of 49 in the authors'), computed by the
+//! runtime instead of tract: [`accelerate_einsums`] replaces, in a decluttered model, every
+//! f32 `EinSum` of two computed operands that is a batched matmul with a small per-batch
+//! product, C running along the output's columns and B along them (`P V`) or, where the
+//! runtime's register tiles run (`infer::linear`, x86), along the reduced axis (`Q K^T`),
+//! by a [`SmallBatchMatMul`].
 //!
 //! tract runs each of these as a packing of both operands (one `OptMatMulPack` per
 //! operand, per batch element) and one tiny 8 x 8 kernel tile loop per batch element:
 //! for the edge graph's first stage, 0.55 ms per block for 1 M multiply-adds (about
-//! 4 GFLOP/s; `tract_latency --profile`, F2M_PROFILE_NODES=1). Here each output row is
-//! one sum of B's rows scaled by A's entries, broadcast multiply-adds the compiler
-//! vectorises (with AVX2 + FMA chosen at run time on x86), with no packing. Like every
-//! tract op with a new shape, it returns a freshly allocated output tensor.
+//! 4 GFLOP/s; `tract_latency --profile`, F2M_PROFILE_NODES=1). Here a product runs on the
+//! register tiles of `infer::linear`: `P V` reading V's rows in place (widths 16 and 32
+//! with AVX-512F, 8 and 16 with AVX2), `Q K^T` packing K into panels in a per-thread
+//! buffer first. Elsewhere each output row is one sum of B's rows scaled by A's entries,
+//! broadcast multiply-adds the compiler vectorises. Like every tract op with a new shape,
+//! it returns a freshly allocated output tensor.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
@@ -101,7 +104,11 @@ pub fn accelerate_einsums(model: &mut TypedModel) -> TractResult<usize> {
         let cshape = op.c_shape(sa, sb)?;
         let unit = |shape: &[usize], i: Option<usize>| i.is_some_and(|i| shape[i + 1..].iter().all(|&d| d == 1));
         let rows_along_n = unit(sb, op.n.b) && unit(&cshape, op.n.c);
-        if batch >= 2 && batch_equal && mnk <= MAX_MNK && rows_along_n {
+        // `Q K^T` (B's rows along k) where the runtime's register tiles run (B is packed per
+        // product in L1; faster than tract's packing of both operands, `tract_latency
+        // --profile`).
+        let rows_along_k = super::linear::Backend::detect().is_some() && unit(sb, op.k.b) && unit(sa, op.k.a) && unit(&cshape, op.n.c);
+        if batch >= 2 && batch_equal && mnk <= MAX_MNK && (rows_along_n || rows_along_k) {
             model.nodes[id].op = Box::new(op);
             n += 1;
         }
@@ -204,6 +211,10 @@ impl EvalOp for SmallBatchMatMul {
                         if g.b_n == 1 && g.a_k == 1 && unsafe { super::linear::small_matmul_into(&av[oa..], g.a_m, g.m, g.k, &bv[ob..], g.b_k, g.n, c0.at(oc), g.c_m) } {
                             continue;
                         }
+                        // SAFETY: as above.
+                        if g.b_k == 1 && g.a_k == 1 && unsafe { super::linear::small_matmul_bt_into(&av[oa..], g.a_m, g.m, g.k, &bv[ob..], g.b_n, g.n, c0.at(oc), g.c_m) } {
+                            continue;
+                        }
                         for i in 0..g.m {
                             // SAFETY: in bounds (checked above); row i of element bi is written
                             // by this element only (C's batch and m axes are distinct axes of
@@ -302,8 +313,14 @@ const LANES: usize = 8;
 
 #[inline(always)]
 fn matmul_generic(g: &Geometry, a: &[f32], b: &[f32], c: &mut [f32]) {
+    let c_fits = g.m == 0 || (g.m - 1) * g.c_m + g.n <= c.len();
     if g.b_n == 1 && g.c_n == 1 && g.a_k == 1 && super::linear::small_matmul(a, g.a_m, g.m, g.k, b, g.b_k, g.n, c, g.c_m) {
         // Register tiles (`infer::linear`): the sums of a block of rows stay in registers.
+    } else if g.b_k == 1 && g.c_n == 1 && g.a_k == 1 && c_fits
+        // SAFETY: C's m rows of n at stride c_m lie in `c` (checked), borrowed exclusively.
+        && unsafe { super::linear::small_matmul_bt_into(a, g.a_m, g.m, g.k, b, g.b_n, g.n, c.as_mut_ptr(), g.c_m) }
+    {
+        // `Q K^T`: B's rows along k, packed per product into panels, then the same tiles.
     } else if g.b_n == 1 && g.c_n == 1 {
         // B's and C's rows run along n: each output row is a sum of B's rows scaled by
         // A's entries, broadcast multiply-adds over whole rows. `c` arrives zeroed.
@@ -390,20 +407,36 @@ mod tests {
     #[test]
     fn small_batched_matmuls_agree_with_tracts_einsum() {
         use tract_onnx::tract_core::tract_linalg::multithread::{multithread_tract_scope, Executor};
-        let cases: [(&str, Vec<usize>, Vec<usize>, bool); 10] = [
+        // Who runs each product: tract, the runtime, or the runtime where its register tiles
+        // run (`Q K^T`; tract's elsewhere).
+        #[derive(Clone, Copy)]
+        enum Who {
+            Tract,
+            Runtime,
+            Tiles,
+        }
+        use Who::*;
+        let cases: [(&str, Vec<usize>, Vec<usize>, Who); 11] = [
             // The authors' windows: 49 tokens (row tails of the register tiles), heads of 16.
-            ("whij,whjc->whic", vec![8, 3, 49, 49], vec![8, 3, 49, 16], true),
-            ("whij,whjc->wihc", vec![64, 3, 16, 16], vec![64, 3, 16, 16], true),
-            ("amdbk,ancbk->amn", vec![64, 16, 1, 1, 32], vec![64, 16, 1, 1, 32], false),
-            ("amk,akcbn->amn", vec![64, 16, 16], vec![64, 16, 1, 1, 32], true),
-            ("wik,wjk->wij", vec![64, 16, 32], vec![64, 16, 32], false),
-            ("wij,wjc->wic", vec![64, 16, 16], vec![64, 16, 32], true),
-            ("whij,whjc->whic", vec![16, 2, 16, 16], vec![16, 2, 16, 32], true),
-            ("wik,wkj->wji", vec![8, 5, 7], vec![8, 7, 3], false),
-            ("wik,wjk->wij", vec![4, 128, 128], vec![4, 128, 128], false),
-            ("ik,jk->ij", vec![16, 32], vec![16, 32], false),
+            ("whij,whjc->whic", vec![8, 3, 49, 49], vec![8, 3, 49, 16], Runtime),
+            ("whij,whjc->wihc", vec![64, 3, 16, 16], vec![64, 3, 16, 16], Runtime),
+            // `Q K^T`: the runtime's where its register tiles run, else tract's.
+            ("amdbk,ancbk->amn", vec![64, 16, 1, 1, 32], vec![64, 16, 1, 1, 32], Tiles),
+            ("amk,akcbn->amn", vec![64, 16, 16], vec![64, 16, 1, 1, 32], Runtime),
+            ("wik,wjk->wij", vec![64, 16, 32], vec![64, 16, 32], Tiles),
+            ("whik,whjk->whij", vec![8, 3, 49, 16], vec![8, 3, 49, 16], Tiles),
+            ("wij,wjc->wic", vec![64, 16, 16], vec![64, 16, 32], Runtime),
+            ("whij,whjc->whic", vec![16, 2, 16, 16], vec![16, 2, 16, 32], Runtime),
+            ("wik,wkj->wji", vec![8, 5, 7], vec![8, 7, 3], Tract),
+            ("wik,wjk->wij", vec![4, 128, 128], vec![4, 128, 128], Tract),
+            ("ik,jk->ij", vec![16, 32], vec![16, 32], Tract),
         ];
-        for (expr, sa, sb, replaced) in cases {
+        for (expr, sa, sb, who) in cases {
+            let replaced = match who {
+                Tract => false,
+                Runtime => true,
+                Tiles => crate::infer::LinearBackend::detect().is_some(),
+            };
             let mut m = TypedModel::default();
             let a = m.add_source("a", f32::fact(&sa)).unwrap();
             let b = m.add_source("b", f32::fact(&sb)).unwrap();

@@ -49,16 +49,20 @@ pub enum Backend {
 impl Backend {
     /// The best backend this host runs, if any.
     pub fn detect() -> Option<Backend> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::env::var_os("F2M_LINEAR_AVX2").is_none() && std::is_x86_feature_detected!("avx512f") {
-                return Some(Backend::Avx512);
+        static BACKEND: std::sync::OnceLock<Option<Backend>> = std::sync::OnceLock::new();
+        *BACKEND.get_or_init(|| {
+            #[cfg(target_arch = "x86_64")]
+            {
+                // F2M_LINEAR_AVX2=1: the AVX2 tiles on an AVX-512 host (for comparison).
+                if std::env::var_os("F2M_LINEAR_AVX2").is_none() && std::is_x86_feature_detected!("avx512f") {
+                    return Some(Backend::Avx512);
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    return Some(Backend::Avx2);
+                }
             }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                return Some(Backend::Avx2);
-            }
-        }
-        None
+            None
+        })
     }
 
     /// Rows of one tile.
@@ -304,8 +308,7 @@ pub(super) fn small_matmul(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32],
 /// writes during the call.
 #[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: *mut f32, ldc: usize) -> bool {
-    static BACKEND: std::sync::OnceLock<Option<Backend>> = std::sync::OnceLock::new();
-    let Some(backend) = *BACKEND.get_or_init(Backend::detect) else { return false };
+    let Some(backend) = Backend::detect() else { return false };
     let widths: &[usize] = match backend {
         Backend::Avx512 => &[16, 32],
         Backend::Avx2 => &[8, 16],
@@ -325,6 +328,40 @@ pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize
         #[cfg(not(target_arch = "x86_64"))]
         _ => return false,
     }
+    true
+}
+
+/// `C = A B^T` for one small product of two computed operands (attention's `Q K^T`): A
+/// `m x k` (row stride `lda`, unit element stride), B `n x k` (row stride `ldb`, unit
+/// element stride), C `m x n` (row stride `ldc`, unit element stride). B is packed into a
+/// per-thread scratch buffer (grown once, then reused) and the product runs on this host's
+/// register tiles. `false` (nothing written) where no backend runs here or A or B is too
+/// short for its rows.
+///
+/// # Safety
+/// `c` points to `m` rows of `n` writable f32 at stride `ldc`, which nothing else reads or
+/// writes during the call.
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn small_matmul_bt_into(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: *mut f32, ldc: usize) -> bool {
+    thread_local! {
+        static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    let Some(backend) = Backend::detect() else { return false };
+    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
+    if m == 0 || k == 0 || n == 0 || !fits(a.len(), m, lda, k) || !fits(b.len(), n, ldb, k) {
+        return false;
+    }
+    SCRATCH.with_borrow_mut(|scratch| match backend {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the backend's features were detected; A's and B's extents are checked
+        // above, C's are the caller's promise.
+        Backend::Avx512 => unsafe { x86::small_bt_avx512(a.as_ptr(), lda, m, k, b.as_ptr(), ldb, n, c, ldc, scratch) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Backend::Avx2 => unsafe { x86::small_bt_avx2(a.as_ptr(), lda, m, k, b.as_ptr(), ldb, n, c, ldc, scratch) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!(),
+    });
     true
 }
 
@@ -770,6 +807,30 @@ mod x86 {
         let panels = n.div_ceil(nr);
         debug_assert!(from.is_some_and(|f| f.len() == rows && f.iter().all(|&r| (r as usize + 1) * k <= a.len())) || a.len() >= rows * k);
         debug_assert!(c.len() >= rows * n && packed.len() >= panels * k * nr && bias.len() >= panels * nr);
+        // SAFETY: the caller checked the lengths: rows of A (in order or through `from`), the
+        // packed panels and bias, and C's rows.
+        unsafe { gemm_ptr::<V, MR, P>(a.as_ptr(), k, from, rows, k, n, packed.as_ptr(), bias.as_ptr(), gelu_after, c.as_mut_ptr(), n) }
+    }
+
+    /// [`gemm`] on pointers and row strides: A's row `i` at `a + from[i] * lda` (or
+    /// `i * lda`), C's at `c + i * ldc`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn gemm_ptr<V: Lanes, const MR: usize, const P: usize>(
+        a: *const f32,
+        lda: usize,
+        from: Option<&[u32]>,
+        rows: usize,
+        k: usize,
+        n: usize,
+        packed: *const f32,
+        bias: *const f32,
+        gelu_after: bool,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        let nr = P * V::W;
+        let panels = n.div_ceil(nr);
         let mut spill = [0f32; 8 * 32];
         debug_assert!(MR * nr <= spill.len());
         let mut r0 = 0;
@@ -777,41 +838,85 @@ mod x86 {
             let mr = MR.min(rows - r0);
             for p in 0..panels {
                 let cols = nr.min(n - p * nr);
-                // SAFETY: in bounds by the lengths checked by the caller: rows r0..r0 + mr of
-                // A and C, panel p of the packed weights and bias, columns p * nr .. + cols.
+                // SAFETY: in bounds by the caller's promise: rows r0..r0 + mr of A and C,
+                // panel p of the packed weights and bias, columns p * nr .. + cols.
                 unsafe {
-                    let mut ap = [a.as_ptr(); 8];
-                    for (r, p) in ap.iter_mut().enumerate().take(mr) {
+                    let mut ap = [a; 8];
+                    for (r, q) in ap.iter_mut().enumerate().take(mr) {
                         let src = from.map_or(r0 + r, |f| f[r0 + r] as usize);
-                        *p = a.as_ptr().add(src * k);
+                        *q = a.add(src * lda);
                     }
                     let ap = &ap;
-                    let bp = packed.as_ptr().add(p * k * nr);
-                    let bi = bias.as_ptr().add(p * nr);
-                    let (dst, ldc) = if cols == nr { (c.as_mut_ptr().add(r0 * n + p * nr), n) } else { (spill.as_mut_ptr(), nr) };
+                    let bp = packed.add(p * k * nr);
+                    let bi = bias.add(p * nr);
+                    let (dst, ld) = if cols == nr { (c.add(r0 * ldc + p * nr), ldc) } else { (spill.as_mut_ptr(), nr) };
                     macro_rules! rows {
                         ($($r:literal)*) => {
                             match mr {
-                                $($r => tile::<V, $r, P>(ap, bp, nr, k, bi, gelu_after, dst, ldc),)*
+                                $($r => tile::<V, $r, P>(ap, bp, nr, k, bi, gelu_after, dst, ld),)*
                                 _ => unreachable!(),
                             }
                         };
                     }
                     if mr == MR {
-                        tile::<V, MR, P>(ap, bp, nr, k, bi, gelu_after, dst, ldc);
+                        tile::<V, MR, P>(ap, bp, nr, k, bi, gelu_after, dst, ld);
                     } else {
                         rows!(1 2 3 4 5 6 7);
                     }
                     if cols != nr {
                         for r in 0..mr {
-                            let src = &spill[r * nr..r * nr + cols];
-                            c[(r0 + r) * n + p * nr..][..cols].copy_from_slice(src);
+                            std::ptr::copy_nonoverlapping(spill.as_ptr().add(r * nr), c.add((r0 + r) * ldc + p * nr), cols);
                         }
                     }
                 }
             }
             r0 += mr;
         }
+    }
+
+    /// `C = A B^T` for a small product of two computed operands (attention's `Q K^T`): B
+    /// given as `n x k` (row stride `ldb`, unit element stride), packed here into
+    /// `scratch` as panels of `P * W` columns (zero-padded), then [`gemm_ptr`].
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn small_bt<V: Lanes, const MR: usize, const P: usize>(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, n: usize, c: *mut f32, ldc: usize, scratch: &mut Vec<f32>) {
+        let nr = P * V::W;
+        let panels = n.div_ceil(nr);
+        let len = panels * k * nr + panels * nr;
+        if scratch.len() < len {
+            scratch.resize(len, 0.0);
+        }
+        let (packed, bias) = scratch[..len].split_at_mut(panels * k * nr);
+        bias.fill(0.0);
+        for p in 0..panels {
+            let panel = &mut packed[p * k * nr..(p + 1) * k * nr];
+            let cols = nr.min(n - p * nr);
+            for kk in 0..k {
+                let row = &mut panel[kk * nr..(kk + 1) * nr];
+                for (j, v) in row.iter_mut().enumerate() {
+                    // SAFETY: B's row p * nr + j < n, element kk < k (the caller's promise).
+                    *v = if j < cols { unsafe { *b.add((p * nr + j) * ldb + kk) } } else { 0.0 };
+                }
+            }
+        }
+        // SAFETY: as the caller promised for A and C; the panels and bias were just written.
+        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, n, packed.as_ptr(), bias.as_ptr(), false, c, ldc) }
+    }
+
+    /// # Safety
+    /// AVX-512F present; A, B (`n x k`) and C hold the rows (see [`small_bt`]).
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn small_bt_avx512(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, n: usize, c: *mut f32, ldc: usize, scratch: &mut Vec<f32>) {
+        unsafe { small_bt::<Z, 8, 2>(a, lda, m, k, b, ldb, n, c, ldc, scratch) }
+    }
+
+    /// # Safety
+    /// AVX2 and FMA present; A, B (`n x k`) and C hold the rows (see [`small_bt`]).
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn small_bt_avx2(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, n: usize, c: *mut f32, ldc: usize, scratch: &mut Vec<f32>) {
+        unsafe { small_bt::<Y, 6, 2>(a, lda, m, k, b, ldb, n, c, ldc, scratch) }
     }
 
     /// `C = A B` for a small product of two computed operands (attention's `P V`): A `m x k`
