@@ -160,6 +160,7 @@ impl PackedLinear {
 
     /// Output rows `c` (`c.len() / N` of them) from the rows of `a` that `from` names (A's
     /// row index per output row), or from `a`'s rows in order when `from` is `None`.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, unreachable_code))]
     fn compute_rows(&self, a: &[f32], from: Option<&[u32]>, c: &mut [f32]) -> TractResult<()> {
         let (k, n) = (self.k, self.n);
         ensure!(n > 0 && c.len() % n == 0, "Linear output of {} values is not rows of N = {n}", c.len());
@@ -307,6 +308,7 @@ pub(super) fn small_matmul(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32],
 /// `c` points to `m` rows of `n` writable f32 at stride `ldc`, which nothing else reads or
 /// writes during the call.
 #[allow(clippy::too_many_arguments)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, unreachable_code))]
 pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: *mut f32, ldc: usize) -> bool {
     let Some(backend) = Backend::detect() else { return false };
     let widths: &[usize] = match backend {
@@ -342,6 +344,7 @@ pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize
 /// `c` points to `m` rows of `n` writable f32 at stride `ldc`, which nothing else reads or
 /// writes during the call.
 #[allow(clippy::too_many_arguments)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, unreachable_code))]
 pub(super) unsafe fn small_matmul_bt_into(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: *mut f32, ldc: usize) -> bool {
     thread_local! {
         static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
