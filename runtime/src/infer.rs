@@ -659,6 +659,14 @@ mod tests {
         } else {
             assert_eq!(n.linear, 0);
         }
+        // The compiled form the device loads (decluttered NNEF, whose weights are `[1, K, N]`)
+        // gets the same kernels.
+        let compiled = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/edge/edge_f32.nnef.tar");
+        let m = tract_nnef::nnef().with_onnx().model_for_path(&compiled).unwrap();
+        let (_, nc) = optimise(m, true, RowOps::Runtime).unwrap();
+        if LinearBackend::detect().is_some() {
+            assert!(nc.linear >= 40, "the shipped compiled graph: {nc:?}");
+        }
         let epe: Vec<f32> = (0..1024 * 32).map(|i| ((i * 7919) % 1000) as f32 / 5000.0 - 0.1).collect();
         let mut outs = vec![];
         for ops in [RowOps::Runtime, RowOps::Tract] {

@@ -401,7 +401,9 @@ fn linear_of(model: &TypedModel, id: usize) -> TractResult<Option<(Tensor, bool,
             ([x], [y], []) => reduced.push((*x, *y)),
             ([], [y], [z]) if *z == rc - 1 && n_at.is_none() => n_at = Some(*y),
             ([x], [], [z]) => lead.push((*z, *x)),
-            // Size-1 axes present in only one tensor.
+            // An axis of size 1 in W present in all three (the compiled NNEF form keeps the
+            // weight as `[1, K, N]`): W is broadcast along it, a leading axis of A and C.
+            ([x], [y], [z]) if sw[*y] == 1 && sa[*x] == sc[*z] => lead.push((*z, *x)),
             ([x], [], []) if sa[*x] == 1 => {}
             ([], [], [z]) if sc[*z] == 1 => {}
             ([], [y], []) if sw[*y] == 1 => {}
