@@ -814,11 +814,13 @@ mod x86 {
         debug_assert!(c.len() >= rows * n && packed.len() >= panels * k * nr && bias.len() >= panels * nr);
         // SAFETY: the caller checked the lengths: rows of A (in order or through `from`), the
         // packed panels and bias, and C's rows.
-        unsafe { gemm_ptr::<V, MR, P>(a.as_ptr(), k, from, rows, k, n, packed.as_ptr(), bias.as_ptr(), gelu_after, c.as_mut_ptr(), n) }
+        unsafe { gemm_ptr::<V, MR, P>(a.as_ptr(), k, from, rows, k, n, packed.as_ptr(), P * V::W, bias.as_ptr(), gelu_after, c.as_mut_ptr(), n) }
     }
 
     /// [`gemm`] on pointers and row strides: A's row `i` at `a + from[i] * lda` (or
-    /// `i * lda`), C's at `c + i * ldc`.
+    /// `i * lda`), C's at `c + i * ldc`; row `kk` of panel `p` of B at
+    /// `packed + (p * k + kk) * ldb` (`ldb = P * W` for packed panels; a single panel read in
+    /// place, `n <= P * W`, may have any row stride).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     unsafe fn gemm_ptr<V: Lanes, const MR: usize, const P: usize>(
@@ -829,6 +831,7 @@ mod x86 {
         k: usize,
         n: usize,
         packed: *const f32,
+        ldb: usize,
         bias: *const f32,
         gelu_after: bool,
         c: *mut f32,
@@ -852,19 +855,19 @@ mod x86 {
                         *q = a.add(src * lda);
                     }
                     let ap = &ap;
-                    let bp = packed.add(p * k * nr);
+                    let bp = packed.add(p * k * ldb);
                     let bi = bias.add(p * nr);
                     let (dst, ld) = if cols == nr { (c.add(r0 * ldc + p * nr), ldc) } else { (spill.as_mut_ptr(), nr) };
                     macro_rules! rows {
                         ($($r:literal)*) => {
                             match mr {
-                                $($r => tile::<V, $r, P>(ap, bp, nr, k, bi, gelu_after, dst, ld),)*
+                                $($r => tile::<V, $r, P>(ap, bp, ldb, k, bi, gelu_after, dst, ld),)*
                                 _ => unreachable!(),
                             }
                         };
                     }
                     if mr == MR {
-                        tile::<V, MR, P>(ap, bp, nr, k, bi, gelu_after, dst, ld);
+                        tile::<V, MR, P>(ap, bp, ldb, k, bi, gelu_after, dst, ld);
                     } else {
                         rows!(1 2 3 4 5 6 7);
                     }
@@ -905,7 +908,7 @@ mod x86 {
             }
         }
         // SAFETY: as the caller promised for A and C; the panels and bias were just written.
-        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, n, packed.as_ptr(), bias.as_ptr(), false, c, ldc) }
+        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, n, packed.as_ptr(), nr, bias.as_ptr(), false, c, ldc) }
     }
 
     /// # Safety
@@ -926,37 +929,13 @@ mod x86 {
 
     /// `C = A B` for a small product of two computed operands (attention's `P V`): A `m x k`
     /// (row stride `lda`, unit element stride), B `k x (P * W)` (row stride `ldb`), C
-    /// (row stride `ldc`), by the same tiles with B's rows read in place.
+    /// (row stride `ldc`): [`gemm_ptr`] with B's rows read in place as its one panel.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn small<V: Lanes, const MR: usize, const P: usize>(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize) {
         let zero = [0f32; 32];
-        let mut r0 = 0;
-        while r0 < m {
-            let mr = MR.min(m - r0);
-            let mut ap = [a; 8];
-            for (r, p) in ap.iter_mut().enumerate().take(mr) {
-                *p = unsafe { a.add((r0 + r) * lda) };
-            }
-            let ap = &ap;
-            // SAFETY: the caller checked A, B and C hold these rows.
-            unsafe {
-                let dst = c.add(r0 * ldc);
-                macro_rules! rows {
-                    ($($r:literal)*) => {
-                        match mr {
-                            $($r => tile::<V, $r, P>(ap, b, ldb, k, zero.as_ptr(), false, dst, ldc),)*
-                            _ => unreachable!(),
-                        }
-                    };
-                }
-                if mr == MR {
-                    tile::<V, MR, P>(ap, b, ldb, k, zero.as_ptr(), false, dst, ldc);
-                } else {
-                    rows!(1 2 3 4 5 6 7);
-                }
-            }
-            r0 += mr;
-        }
+        // SAFETY: the caller checked A, B and C hold these rows; the bias is P * W <= 32 zeros.
+        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, P * V::W, b, ldb, zero.as_ptr(), false, c, ldc) }
     }
 
     /// # Safety
