@@ -236,9 +236,6 @@ impl PackedLinear {
             let av = match view.as_slice() {
                 Some(s) => s,
                 None => {
-                    if std::env::var_os("F2M_DEBUG_LINEAR").is_some() {
-                        eprintln!("strided input {:?} strides {:?}", a.shape(), a.strides());
-                    }
                     copied = view.iter().copied().collect();
                     &copied
                 }
@@ -285,6 +282,11 @@ struct RowMap {
     from: Arc<Vec<u32>>,
 }
 
+/// Whether `rows` rows of `row` values at stride `stride` lie inside a buffer of `len`.
+fn fits(len: usize, rows: usize, stride: usize, row: usize) -> bool {
+    rows == 0 || (rows - 1) * stride + row <= len
+}
+
 /// `C = A B` for one small product of two computed operands with B's and C's rows along
 /// `n` (attention's `P V`, [`super::SmallBatchMatMul`]): A `m x k` with row stride `lda`
 /// and unit element stride, B `k x n` with row stride `ldb`, C `m x n` with row stride
@@ -293,7 +295,6 @@ struct RowMap {
 /// AVX2), or a slice too short for the rows.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn small_matmul(a: &[f32], lda: usize, m: usize, k: usize, b: &[f32], ldb: usize, n: usize, c: &mut [f32], ldc: usize) -> bool {
-    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
     if !fits(c.len(), m, ldc, n) {
         return false;
     }
@@ -315,7 +316,6 @@ pub(super) unsafe fn small_matmul_into(a: &[f32], lda: usize, m: usize, k: usize
         Backend::Avx512 => &[16, 32],
         Backend::Avx2 => &[8, 16],
     };
-    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
     if m == 0 || k == 0 || !widths.contains(&n) || !fits(a.len(), m, lda, k) || !fits(b.len(), k, ldb, n) {
         return false;
     }
@@ -350,7 +350,6 @@ pub(super) unsafe fn small_matmul_bt_into(a: &[f32], lda: usize, m: usize, k: us
         static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     }
     let Some(backend) = Backend::detect() else { return false };
-    let fits = |len: usize, rows: usize, stride: usize, row: usize| rows == 0 || (rows - 1) * stride + row <= len;
     if m == 0 || k == 0 || n == 0 || !fits(a.len(), m, lda, k) || !fits(b.len(), n, ldb, k) {
         return false;
     }
@@ -530,6 +529,7 @@ pub fn accelerate_linear(model: &mut TypedModel, backend: Option<Backend>) -> Tr
     let mut replaced = 0;
     for id in 0..model.nodes.len() {
         let Some((w, k_first, rows)) = linear_of(model, id)? else {
+            // F2M_DEBUG_LINEAR=1: which `EinSum`s stay tract's, and why not (at load).
             if std::env::var_os("F2M_DEBUG_LINEAR").is_some() {
                 if let Some(e) = model.nodes[id].op_as::<EinSum>() {
                     let n = &model.nodes[id];
