@@ -142,9 +142,12 @@ class Split:
         self.fov_deg = (float(fov[0]), float(fov[1]))
         self.uv_equirect, self.mask_uv = equirect_uv(self.joints_in_cam_m, self.fov_deg)
 
-    def batch(self, idx: np.ndarray, rng: np.random.Generator | None = None) -> dict[str, torch.Tensor]:
+    def batch(self, idx: np.ndarray, rng: np.random.Generator | None = None,
+              degrade_p: float = 0.0) -> dict[str, torch.Tensor]:
         img = self.images[idx].astype(np.float32)  # [B,H,W,3]
         if rng is not None:
+            if degrade_p > 0:
+                img = degrade(img, rng, degrade_p)
             img = photometric(img, rng)
         img = (img - MEAN) / STD
         return {
@@ -177,6 +180,35 @@ def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     if grey.any():
         img[grey] = img[grey].mean(axis=-1, keepdims=True)
     return np.clip(img, 0, 255).astype(np.float32)
+
+
+def degrade(img: np.ndarray, rng: np.random.Generator, p: float) -> np.ndarray:
+    """What a real camera and a real scene do that the renderer does not, each applied to an
+    image with probability `p` (in this order): optical blur (Gaussian, sigma 0.3-1.5 px),
+    resolution loss (down by 1.5-3x, area, and back up, bilinear) and 1-3 occluders
+    (rectangles of a random flat colour plus noise, sides 6-40 px at 128 px: a hand or an
+    object in front of the lens, a strap). Geometry and labels are unchanged (the joints
+    stay supervised where hidden). JPEG, motion blur, low light and defocus are kept out
+    of training on purpose: `corrupt.py` builds its held-out corruption splits from them."""
+    import cv2
+
+    b, h, w, _ = img.shape
+    out = img.copy()
+    for i in range(b):
+        if rng.random() < p:
+            s = float(rng.uniform(0.3, 1.5))
+            out[i] = cv2.GaussianBlur(out[i], (0, 0), sigmaX=s, sigmaY=s, borderType=cv2.BORDER_REFLECT)
+        if rng.random() < p:
+            f = float(rng.uniform(1.5, 3.0))
+            small = cv2.resize(out[i], (max(8, int(w / f)), max(8, int(h / f))), interpolation=cv2.INTER_AREA)
+            out[i] = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+        if rng.random() < p:
+            for _ in range(int(rng.integers(1, 4))):
+                rh, rw = (int(v) for v in rng.integers(max(2, h * 6 // 128), max(3, h * 40 // 128) + 1, 2))
+                y, x = int(rng.integers(0, h - rh + 1)), int(rng.integers(0, w - rw + 1))
+                patch = rng.uniform(0, 255, 3).astype(np.float32) + rng.normal(0, rng.uniform(0, 25), (rh, rw, 3))
+                out[i, y:y + rh, x:x + rw] = patch.astype(np.float32)
+    return np.clip(out, 0, 255).astype(np.float32)
 
 
 # ------------------------------------------------------------------------------ loss
@@ -398,6 +430,8 @@ def parse_args(argv=None):
     ap.add_argument("--w-heat", type=float, default=5.0)
     ap.add_argument("--j3d-frame", default="root", choices=["cam", "root"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--degrade", type=float, default=0.0,
+                    help="probability of each of blur, resolution loss and occluders per training image (degrade())")
     ap.add_argument("--threads", type=int, default=0, help="intra-op threads per process (0: cores / processes)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--precision", default="auto", choices=["auto", "f32", "bf16"],
@@ -560,7 +594,7 @@ def main(argv=None):
             # pool of shards no frame is seen more than a few times).
             idx = np.sort(np.random.default_rng([a.seed, step]).choice(train.n, a.batch, replace=False))
             idx = idx[rank * local_bs:(rank + 1) * local_bs]
-            b = train.batch(idx, rng)
+            b = train.batch(idx, rng, a.degrade)
             b = {k: v.to(device, non_blocking=True) for k, v in b.items()}
             for g in opt.param_groups:
                 g["lr"] = lr_at(step, a.lr, a.warmup, a.decay_at, a.decay_steps, state["warm_from"])
