@@ -670,9 +670,10 @@ def main(argv=None):
              f"{ref_scale:.3f}; the diff column is the largest absolute difference of any of the 157 outputs over "
              "all measured runs. GFLOP/s and % of peak use the f32 graph's work for every engine (the same network), "
              f"{fmt_g(flops)} GFLOP per inference, and the measured peak {peak / 1e9:.1f} GFLOP/s (below). CPU ms is "
-             "the engine thread's CPU time per run (`CLOCK_THREAD_CPUTIME_ID`), which excludes time the scheduler "
-             "gave to other processes" + (" and, with several threads, the work of the engine's other threads"
-                                          if a.threads > 1 else "") + ".\n")
+             "CPU time per run, which excludes time the scheduler gave to other processes: for tract the worker "
+             "process's, every thread (`CLOCK_PROCESS_CPUTIME_ID`), for onnxruntime and PyTorch the calling "
+             "thread's (`CLOCK_THREAD_CPUTIME_ID`)" + (", which leaves out the work of their pools' other threads"
+                                                        if a.threads > 1 else "") + ".\n")
     line = ("**tract vs onnxruntime** (medians): "
             f"tract f32 / onnxruntime f32 = **{tf / of:.2f}**; tract int8 / onnxruntime f32 = **{ti / of:.2f}**")
     if "onnxruntime int8" in st:

@@ -45,7 +45,7 @@
 //!
 //! - `run <name> <k>`: copy input `k` into the engine's image tensor (not timed), one
 //!   [`Engine::run`](f2m_runtime::infer::Engine::run), reply
-//!   `ok <wall_ns> <thread_cpu_ns> <p0> ... <p156>` (the 157 outputs, shortest exact f32
+//!   `ok <wall_ns> <process_cpu_ns> <p0> ... <p156>` (the 157 outputs, shortest exact f32
 //!   text);
 //! - `probe <n> <reps>`: a square `n x n` by `n x n` f32 matmul (constant right-hand side)
 //!   through tract's own optimised kernel, `reps` timed runs, reply
@@ -275,9 +275,8 @@ fn main() -> Result<()> {
     if std::env::var_os("F2M_DEFAULT_MALLOC").is_none() {
         f2m_runtime::infer::tune_allocator();
     }
-    if a.threads > 1 {
-        multithread::set_default_executor(multithread::Executor::multithread(a.threads));
-    }
+    let executor = if a.threads > 1 { multithread::Executor::multithread(a.threads) } else { multithread::Executor::SingleThread };
+    multithread::set_default_executor(executor.clone());
     // Experiment: F2M_TRACT_GATES=0 threads every matmul and elementwise op regardless of
     // size (tract's defaults keep small ones on the calling thread).
     if let Ok(g) = std::env::var("F2M_TRACT_GATES") {
@@ -292,6 +291,17 @@ fn main() -> Result<()> {
         }
         return Ok(());
     }
+    // As `Engine::run` does: every run on one of the pool's threads, so an op's split is a
+    // rayon `join` there (F2M_RUN_OUTSIDE_POOL=1: from this thread, each op handed over).
+    match executor {
+        multithread::Executor::MultiThread(pool) if std::env::var_os("F2M_RUN_OUTSIDE_POOL").is_none() => {
+            pool.install(|| bench(&a))
+        }
+        _ => bench(&a),
+    }
+}
+
+fn bench(a: &Args) -> Result<()> {
     let mut failed = false;
     for path in &a.models {
         let t0 = Instant::now();
@@ -395,13 +405,16 @@ mod serve {
         Ok((shape, data))
     }
 
-    /// CPU time of the calling thread, ns (robust to time the scheduler gave to others).
-    fn thread_cpu_ns() -> u64 {
+    /// CPU time of this process, every thread, ns: robust to time the scheduler gave to
+    /// others, and with `--threads N` it counts the pool's threads, which do the work
+    /// (`Engine::run` hands the run to one of them). Between requests the process only
+    /// waits on stdin.
+    fn process_cpu_ns() -> u64 {
         #[cfg(unix)]
         {
             let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
             // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
-            let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+            let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
             if rc == 0 {
                 return ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
             }
@@ -443,11 +456,11 @@ mod serve {
         let image = inputs.image(k).with_context(|| format!("input {k}: out of range"))?;
         engine.image_mut()?.copy_from_slice(image);
         let mut params = [0f32; N_PARAMS];
-        let c0 = thread_cpu_ns();
+        let c0 = process_cpu_ns();
         let t0 = Instant::now();
         engine.run(&mut params)?;
         let wall_ns = t0.elapsed().as_nanos();
-        let cpu_ns = thread_cpu_ns().saturating_sub(c0);
+        let cpu_ns = process_cpu_ns().saturating_sub(c0);
         let mut line = format!("ok {wall_ns} {cpu_ns}");
         for p in params {
             line.push(' ');

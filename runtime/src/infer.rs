@@ -27,6 +27,7 @@ mod attn;
 mod bcast;
 mod linear;
 mod rows;
+mod split;
 pub use attn::{accelerate_einsums, SmallBatchMatMul};
 pub use bcast::{accelerate_broadcast, Bin, BroadcastBin};
 pub use linear::{accelerate_linear, Backend as LinearBackend, PackedLinear};
@@ -576,8 +577,17 @@ impl Engine {
         let state = &mut self.state;
         let outputs = match &self.executor {
             Executor::SingleThread => state.run(inputs),
-            // An `Arc` clone: no allocation.
-            pool => multithread_tract_scope(pool.clone(), || state.run(inputs)),
+            // The whole run goes onto one of the pool's own threads: each op's split is
+            // then a rayon `join` there, the other half stolen by the next worker, instead
+            // of every op handing its work from this thread to the pool and sleeping on a
+            // latch until it is done (two cross-thread wake-ups per op, hundreds of ops a
+            // frame: slower on two threads than on one). One hand-off per run remains.
+            // `Arc` clones: no allocation.
+            Executor::MultiThread(pool) => {
+                let executor = self.executor.clone();
+                pool.install(move || multithread_tract_scope(executor, move || state.run(inputs)))
+            }
+            other => multithread_tract_scope(other.clone(), || state.run(inputs)),
         }
         .map_err(EngineError::Run)?;
         let out = outputs

@@ -19,7 +19,6 @@
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::einsum::EinSum;
-use tract_onnx::tract_core::tract_linalg::multithread;
 
 /// Largest `m * n * k` of one batch element handed to [`SmallBatchMatMul`]; bigger ones
 /// are tract's (its packed kernels win once a batch element has real tiles).
@@ -184,7 +183,7 @@ impl EvalOp for SmallBatchMatMul {
             let cv = cp.as_slice_mut::<f32>()?;
             if blocks && block > 0 {
                 let work = total * block * g.k;
-                multithread::par_chunks_mut(cv, block, work, |first, chunk| {
+                super::split::par_rows(cv, block, 1, work, |first, chunk| {
                     for (j, cb) in chunk.chunks_exact_mut(block).enumerate() {
                         let (oa, ob, _) = offsets(first + j);
                         matmul(&g, &av[oa..], &bv[ob..], cb);
@@ -202,7 +201,7 @@ impl EvalOp for SmallBatchMatMul {
                 let c0 = SendPtr(cv.as_mut_ptr());
                 let mut units = vec![(); total]; // zero-sized: no allocation
                 let work = total * block * g.k;
-                multithread::par_chunks_mut(&mut units, 1, work, |first, chunk| {
+                super::split::par_rows(&mut units, 1, 1, work, |first, chunk| {
                     for bi in first..first + chunk.len() {
                         let (oa, ob, oc) = offsets(bi);
                         ensure!(last(oc) <= len, "P V output rows out of the C buffer");

@@ -21,7 +21,6 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::binary::TypedBinOp;
 use tract_onnx::tract_core::ops::math::{Add, Mul};
-use tract_onnx::tract_core::tract_linalg::multithread;
 
 /// Which operation a [`BroadcastBin`] runs (both are commutative, so the operand that
 /// carries the output's shape can always be the one written).
@@ -210,7 +209,7 @@ fn eval_into(bin: Bin, walk: &Walk, mut t: Tensor, other: &Tensor) -> TractResul
         if total == 0 {
             return Ok(t);
         }
-        multithread::par_chunks_mut(data, run, total, |first, chunk| {
+        super::split::par_rows(data, run, 1, total, |first, chunk| {
             for (j, r) in chunk.chunks_exact_mut(run).enumerate() {
                 let off = walk.offset(first + j);
                 if walk.other_run {

@@ -35,7 +35,7 @@ use tract_onnx::tract_core::ops::einsum::EinSum;
 use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
 use tract_onnx::tract_core::ops::math::Add;
 use tract_onnx::tract_core::ops::nn::GeluExact;
-use tract_onnx::tract_core::tract_linalg::multithread;
+use tract_onnx::tract_core::tract_linalg::routines::Func;
 
 /// A kernel family: its tile and the instructions it needs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -99,8 +99,38 @@ pub struct PackedLinear {
     /// `ceil(N / NR) * NR` values, the bias (zeros when the graph has none), zero-padded.
     bias: Arc<Tensor>,
     has_bias: bool,
-    /// GELU (exact, tract's `GeluExact`) applied to the result, in registers.
-    gelu: bool,
+    /// GELU (exact, tract's `GeluExact`) applied to the result, in registers, with the erf
+    /// of the tract kernel named.
+    gelu: Option<ErfForm>,
+}
+
+/// Which of tract-linalg's f32 erf kernels a fused GELU reproduces, operation for
+/// operation (all are Abramowitz and Stegun's six-coefficient polynomial, `p^16`,
+/// `1 - 1 / p^16`; they differ in which steps are fused multiply-adds, so in their last
+/// bits, which `1 + erf` near -1 turns into visible differences).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ErfForm {
+    /// `x86_64/erf.rs`, AVX-512: five fused Horner steps, then `* |x|` and `+ 1` apart.
+    Avx512,
+    /// `x86_64/erf.rs`, AVX2 + FMA: six fused steps, `+ 1` included.
+    Fma,
+    /// `generic/erf.rs` (`serf`): every step rounded apart, `(a + y) * |x|`.
+    Portable,
+}
+
+impl ErfForm {
+    /// The form of the erf kernel tract runs here (`Func::Erf`, chosen by the host's
+    /// features and `TRACT_CPU_ISA`, not by which matmul kernel ran); `None` for a kernel
+    /// this runtime does not reproduce, and then no GELU is fused.
+    pub fn of_tracts() -> Option<ErfForm> {
+        let kernel = Func::Erf.ew_f32().ok()?;
+        match kernel.name() {
+            "x86_64_avx512_erf_f32_64n" => Some(ErfForm::Avx512),
+            "x86_64_fma_erf_f32_32n" => Some(ErfForm::Fma),
+            "generic_erf_f32_4n" => Some(ErfForm::Portable),
+            _ => None,
+        }
+    }
 }
 
 impl PackedLinear {
@@ -134,13 +164,14 @@ impl PackedLinear {
             t.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?.copy_from_slice(&v);
             Ok(Arc::new(t))
         };
-        Ok(PackedLinear { backend, k, n, rows: None, packed: aligned(packed)?, bias: aligned(b)?, has_bias: bias.is_some(), gelu: false })
+        Ok(PackedLinear { backend, k, n, rows: None, packed: aligned(packed)?, bias: aligned(b)?, has_bias: bias.is_some(), gelu: None })
     }
 
-    /// The same layer followed by GELU (`0.5 x (1 + erf(x / sqrt 2))`, with tract's own
-    /// erf formula, so results are bit-identical to tract's `GeluExact` of the same sums).
-    pub fn with_gelu(mut self) -> PackedLinear {
-        self.gelu = true;
+    /// The same layer followed by GELU (`0.5 x (1 + erf(x / sqrt 2))`) with the erf of
+    /// `form`: given [`ErfForm::of_tracts`], results are bit-identical to tract's
+    /// `GeluExact` of the same sums on this host.
+    pub fn with_gelu(mut self, form: ErfForm) -> PackedLinear {
+        self.gelu = Some(form);
         self
     }
 
@@ -197,7 +228,7 @@ impl Op for PackedLinear {
         "F2mPackedLinear".into()
     }
     fn info(&self) -> TractResult<Vec<String>> {
-        Ok(vec![format!("{:?}, K {} N {}, bias: {}, gelu: {}, rows mapped: {}", self.backend, self.k, self.n, self.has_bias, self.gelu, self.rows.is_some())])
+        Ok(vec![format!("{:?}, K {} N {}, bias: {}, gelu: {:?}, rows mapped: {}", self.backend, self.k, self.n, self.has_bias, self.gelu, self.rows.is_some())])
     }
     op_as_typed_op!();
 }
@@ -212,7 +243,7 @@ impl EvalOp for PackedLinear {
 }
 
 impl PackedLinear {
-    /// The op on one input, its rows split across tract's intra-op pool.
+    /// The op on one input, its rows split across the intra-op pool in whole row tiles.
     fn apply(&self, a: &Tensor) -> TractResult<Tensor> {
         let sa = a.shape();
         let shape: TVec<usize> = match &self.rows {
@@ -246,7 +277,7 @@ impl PackedLinear {
                 let (k, n) = (self.k, self.n);
                 let work = cv.len() * k;
                 let from = self.rows.as_ref().map(|m| &m.from[..]);
-                multithread::par_chunks_mut(cv, n, work, |first, chunk| {
+                super::split::par_rows(cv, n, self.backend.mr(), work, |first, chunk| {
                     let rows = chunk.len() / n;
                     match from {
                         Some(f) => self.compute_rows(av, Some(&f[first..first + rows]), chunk),
@@ -545,8 +576,8 @@ pub fn accelerate_linear(model: &mut TypedModel, backend: Option<Backend>) -> Tr
             op = op.with_rows(map);
         }
         let mut end = bias.as_ref().map_or(id, |(add, _)| *add);
-        if let Some(g) = following_gelu(model, end)? {
-            op = op.with_gelu();
+        if let (Some(g), Some(form)) = (following_gelu(model, end)?, ErfForm::of_tracts()) {
+            op = op.with_gelu(form);
             end = g;
         }
         let mut patch = TypedModelPatch::default();
@@ -587,19 +618,32 @@ mod x86 {
         unsafe fn store(self, p: *mut f32);
     }
 
-    /// tract-linalg's f32 erf on x86 (`x86_64/erf.rs`, the AVX-512 and AVX2 kernels:
-    /// Abramowitz and Stegun's six-coefficient polynomial by fused Horner steps, raised to
-    /// the 16th power by squaring, `1 - 1 / y`, the input's sign), the same operations in
-    /// the same order, lane-wise.
+    use super::ErfForm;
+
+    /// tract-linalg's f32 erf, lane-wise, the same operations in the same order as its
+    /// kernel of form `F` (0: [`ErfForm::Avx512`], 1: [`ErfForm::Fma`], 2:
+    /// [`ErfForm::Portable`]).
     #[inline(always)]
-    unsafe fn erf<V: Lanes>(x: V) -> V {
+    unsafe fn erf<V: Lanes, const F: u8>(x: V) -> V {
+        const A: [f32; 6] = [0.0705230784, 0.0422820123, 0.0092705272, 0.0001520143, 0.0002765672, 0.0000430638];
         unsafe {
             let abs = x.abs();
-            let mut y = V::set(0.0000430638);
-            for a in [0.0002765672, 0.0001520143, 0.0092705272, 0.0422820123, 0.0705230784] {
-                y = V::fma(y, abs, V::set(a));
-            }
-            let p = V::add(V::mul(y, abs), V::set(1.0));
+            let p = match F {
+                0 | 1 => {
+                    let mut y = V::set(A[5]);
+                    for a in [A[4], A[3], A[2], A[1], A[0]] {
+                        y = V::fma(y, abs, V::set(a));
+                    }
+                    if F == 0 { V::add(V::mul(y, abs), V::set(1.0)) } else { V::fma(y, abs, V::set(1.0)) }
+                }
+                _ => {
+                    let mut y = V::mul(V::set(A[5]), abs);
+                    for a in [A[4], A[3], A[2], A[1], A[0]] {
+                        y = V::mul(V::add(V::set(a), y), abs);
+                    }
+                    V::add(y, V::set(1.0))
+                }
+            };
             let p2 = V::mul(p, p);
             let p4 = V::mul(p2, p2);
             let p8 = V::mul(p4, p4);
@@ -611,9 +655,9 @@ mod x86 {
 
     /// tract's `GeluExact`: `(x * 0.5) * (erf(x * (1 / sqrt 2)) + 1)`.
     #[inline(always)]
-    unsafe fn gelu<V: Lanes>(x: V) -> V {
+    unsafe fn gelu<V: Lanes, const F: u8>(x: V) -> V {
         unsafe {
-            let e = erf(V::mul(x, V::set(std::f32::consts::SQRT_2.recip())));
+            let e = erf::<V, F>(V::mul(x, V::set(std::f32::consts::SQRT_2.recip())));
             V::mul(V::mul(x, V::set(0.5)), V::add(e, V::set(1.0)))
         }
     }
@@ -762,7 +806,7 @@ mod x86 {
         ldb: usize,
         k: usize,
         bias: *const f32,
-        gelu_after: bool,
+        gelu_after: Option<ErfForm>,
         c: *mut f32,
         ldc: usize,
     ) {
@@ -792,13 +836,21 @@ mod x86 {
             }
             // GELU over the tile just stored (still in L1), as a loop of its own: folded into
             // the loop above, the compiler keeps the sums in memory through the reduction.
-            if gelu_after {
-                for r in 0..R {
-                    for p in 0..P {
-                        let at = c.add(r * ldc + p * V::W);
-                        gelu(V::load(at)).store(at);
+            macro_rules! gelu_tile {
+                ($form:literal) => {
+                    for r in 0..R {
+                        for p in 0..P {
+                            let at = c.add(r * ldc + p * V::W);
+                            gelu::<V, $form>(V::load(at)).store(at);
+                        }
                     }
-                }
+                };
+            }
+            match gelu_after {
+                None => {}
+                Some(ErfForm::Avx512) => gelu_tile!(0),
+                Some(ErfForm::Fma) => gelu_tile!(1),
+                Some(ErfForm::Portable) => gelu_tile!(2),
             }
         }
     }
@@ -807,7 +859,7 @@ mod x86 {
     /// panels stream past), panels of `NR` columns (inner); the last panel, when `n` is not
     /// a multiple of `NR`, goes through a stack tile and only its `n` columns are copied.
     #[inline(always)]
-    unsafe fn gemm<V: Lanes, const MR: usize, const P: usize>(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: bool, c: &mut [f32]) {
+    unsafe fn gemm<V: Lanes, const MR: usize, const P: usize>(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
         let nr = P * V::W;
         let panels = n.div_ceil(nr);
         debug_assert!(from.is_some_and(|f| f.len() == rows && f.iter().all(|&r| (r as usize + 1) * k <= a.len())) || a.len() >= rows * k);
@@ -833,7 +885,7 @@ mod x86 {
         packed: *const f32,
         ldb: usize,
         bias: *const f32,
-        gelu_after: bool,
+        gelu_after: Option<ErfForm>,
         c: *mut f32,
         ldc: usize,
     ) {
@@ -908,7 +960,7 @@ mod x86 {
             }
         }
         // SAFETY: as the caller promised for A and C; the panels and bias were just written.
-        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, n, packed.as_ptr(), nr, bias.as_ptr(), false, c, ldc) }
+        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, n, packed.as_ptr(), nr, bias.as_ptr(), None, c, ldc) }
     }
 
     /// # Safety
@@ -935,7 +987,7 @@ mod x86 {
     unsafe fn small<V: Lanes, const MR: usize, const P: usize>(a: *const f32, lda: usize, m: usize, k: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize) {
         let zero = [0f32; 32];
         // SAFETY: the caller checked A, B and C hold these rows; the bias is P * W <= 32 zeros.
-        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, P * V::W, b, ldb, zero.as_ptr(), false, c, ldc) }
+        unsafe { gemm_ptr::<V, MR, P>(a, lda, None, m, k, P * V::W, b, ldb, zero.as_ptr(), None, c, ldc) }
     }
 
     /// # Safety
@@ -967,14 +1019,14 @@ mod x86 {
     /// # Safety
     /// AVX-512F present; `packed` and `bias` packed for 32-column panels.
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn gemm_avx512(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: bool, c: &mut [f32]) {
+    pub unsafe fn gemm_avx512(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
         unsafe { gemm::<Z, 8, 2>(a, from, rows, k, n, packed, bias, gelu_after, c) }
     }
 
     /// # Safety
     /// AVX2 and FMA present; `packed` and `bias` packed for 16-column panels.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn gemm_avx2(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: bool, c: &mut [f32]) {
+    pub unsafe fn gemm_avx2(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
         unsafe { gemm::<Y, 6, 2>(a, from, rows, k, n, packed, bias, gelu_after, c) }
     }
 }
@@ -1041,9 +1093,11 @@ mod tests {
         let a: Vec<f32> = (0..rows * k).map(|_| 3.0 * rnd(&mut s)).collect();
         let w = Tensor::from_shape(&[k, n], &(0..k * n).map(|_| rnd(&mut s)).collect::<Vec<_>>()).unwrap();
         let bias: Vec<f32> = (0..n).map(|_| rnd(&mut s)).collect();
+        let form = ErfForm::of_tracts().expect("tract's erf kernel here is one the runtime reproduces");
+        println!("tract's erf here: {form:?}");
         for backend in backends() {
             let plain = PackedLinear::new(backend, &w, true, Some(&bias)).unwrap();
-            let fused = plain.clone().with_gelu();
+            let fused = plain.clone().with_gelu(form);
             let (mut c0, mut c1) = (vec![0f32; rows * n], vec![0f32; rows * n]);
             plain.compute(&a, &mut c0).unwrap();
             fused.compute(&a, &mut c1).unwrap();
@@ -1054,7 +1108,7 @@ mod tests {
             let ident = PackedLinear::new(backend, &one, true, None).unwrap();
             let (mut e0, mut e1) = (vec![0f32; edges.len()], vec![0f32; edges.len()]);
             ident.compute(&edges, &mut e0).unwrap();
-            ident.clone().with_gelu().compute(&edges, &mut e1).unwrap();
+            ident.clone().with_gelu(form).compute(&edges, &mut e1).unwrap();
             c0.extend_from_slice(&e0);
             c1.extend_from_slice(&e1);
             let mut t = Tensor::from_shape(&[c0.len()], &c0).unwrap();
@@ -1062,6 +1116,45 @@ mod tests {
             let want = t.to_plain_array_view::<f32>().unwrap();
             for (i, (g, w)) in c1.iter().zip(want.iter()).enumerate() {
                 assert_eq!(g.to_bits(), w.to_bits(), "{backend:?} element {i}: {g} vs tract's {w}");
+            }
+        }
+    }
+
+    /// Each erf form, scalar, as its tract kernel writes it.
+    fn erf_scalar(x: f32, form: ErfForm) -> f32 {
+        const A: [f32; 6] = [0.0705230784, 0.0422820123, 0.0092705272, 0.0001520143, 0.0002765672, 0.0000430638];
+        let abs = x.abs();
+        let p = match form {
+            ErfForm::Avx512 | ErfForm::Fma => {
+                let y = A[..5].iter().rev().fold(A[5], |y, &a| y.mul_add(abs, a));
+                if form == ErfForm::Fma { y.mul_add(abs, 1.0) } else { y * abs + 1.0 }
+            }
+            ErfForm::Portable => A[..5].iter().rev().fold(A[5] * abs, |y, &a| (a + y) * abs) + 1.0,
+        };
+        let p4 = (p * p) * (p * p);
+        let p16 = (p4 * p4) * (p4 * p4);
+        (1.0 - 1.0 / p16).copysign(x)
+    }
+
+    /// Every form on every backend against its scalar statement: the forms the host's tract
+    /// does not run are checked too (the AVX-512 form on an AVX2 host, and so on).
+    #[test]
+    fn every_erf_form_matches_its_scalar_statement_bit_for_bit() {
+        let mut s = 5u64;
+        let xs: Vec<f32> = (0..517).map(|i| if i < 500 { 5.0 * rnd(&mut s) } else { [0.0, -0.0, 1e-30, -1e-30, 8.0, -8.0, 30.0, -30.0, 0.5, -0.5, 3.5, -3.5, 1e-8, 2.0, -2.0, 4.0, -4.0][i - 500] }).collect();
+        let one = Tensor::from_shape(&[1, 1], &[1.0f32]).unwrap();
+        for backend in backends() {
+            for form in [ErfForm::Avx512, ErfForm::Fma, ErfForm::Portable] {
+                let ident = PackedLinear::new(backend, &one, true, None).unwrap().with_gelu(form);
+                let mut got = vec![0f32; xs.len()];
+                ident.compute(&xs, &mut got).unwrap();
+                for (i, (&x, g)) in xs.iter().zip(&got).enumerate() {
+                    // The layer's sum: `0 + x * 1` (-0 becomes +0), plus the zero bias.
+                    let x = x.mul_add(1.0, 0.0) + 0.0;
+                    let c = x * std::f32::consts::SQRT_2.recip();
+                    let want = (x * 0.5) * (erf_scalar(c, form) + 1.0);
+                    assert_eq!(g.to_bits(), want.to_bits(), "{backend:?} {form:?} element {i} (x = {x}): {g} vs {want}");
+                }
             }
         }
     }

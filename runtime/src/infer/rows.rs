@@ -24,7 +24,7 @@ use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::binary::{OptBinChain, TypedBinOp};
 use tract_onnx::tract_core::ops::math::{Add, Mul};
 use tract_onnx::tract_core::ops::nn::{LayerNorm, Softmax, SoftmaxKind};
-use tract_onnx::tract_core::tract_linalg::{multithread, BinOp};
+use tract_onnx::tract_core::tract_linalg::BinOp;
 use tract_onnx::tract_core::tract_linalg::reduce::MapReduce;
 use tract_onnx::tract_core::tract_linalg::routines::Func;
 
@@ -219,7 +219,8 @@ impl EvalOp for RowSoftmax {
                 // Rows split across tract's intra-op pool when one is set (`Engine::set_threads`).
                 let exp = exp_kernel()?;
                 let total = data.len();
-                multithread::par_chunks_mut(data, dim, total, |_, chunk| softmax_rows(chunk, dim, exp))?;
+                // About four passes over each row (max, exp, sum, scale).
+                super::split::par_rows(data, dim, 1, 4 * total, |_, chunk| softmax_rows(chunk, dim, exp))?;
             } else {
                 softmax_strided(data, dim, inner, exp_kernel()?)?;
             }
@@ -278,7 +279,8 @@ impl EvalOp for RowLayerNorm {
             };
             // Rows split across tract's intra-op pool when one is set (`Engine::set_threads`).
             let total = data.len();
-            multithread::par_chunks_mut(data, row, total, |_, chunk| {
+            // About four passes over each row (mean, variance, normalise, affine).
+            super::split::par_rows(data, row, 1, 4 * total, |_, chunk| {
                 layer_norm_rows(chunk, row, eps, affine);
                 Ok(())
             })?;
