@@ -325,10 +325,12 @@ def cargo_lock_version(crate: str) -> str:
 
 class Worker:
     def __init__(self, exe: Path, npz: Path, graphs: dict[str, Path], threads: int = 1,
-                 tract_only: dict[str, Path] | None = None):
+                 tract_only: dict[str, Path] | None = None, extra: list[str] | None = None):
+        """`extra`: more worker arguments after the graphs (e.g. `--threads 2 b=model.onnx`)."""
         cmd = ([str(exe), "--serve", "--inputs", str(npz), "--threads", str(threads)]
                + [f"{k}={v}" for k, v in graphs.items()]
-               + (["--tract-only"] + [f"{k}={v}" for k, v in tract_only.items()] if tract_only else []))
+               + (["--tract-only"] + [f"{k}={v}" for k, v in tract_only.items()] if tract_only else [])
+               + (extra or []))
         self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.load_ms = {}
         while True:
@@ -486,6 +488,8 @@ def main(argv=None):
     ap.add_argument("--plot", default="docs/performance.png")
     ap.add_argument("--threads", type=int, default=1, help="threads of every engine (parsed before imports)")
     ap.add_argument("--raw", help="also write every measured run (round, input, position, engine, wall/cpu ns) as JSON")
+    ap.add_argument("--scaling", metavar="MODEL", help="instead of the peers: tract on MODEL with one thread "
+                    "against --threads threads, both engines in one worker, alternating run by run; writes --out")
     a = ap.parse_args(argv)
     if a.rounds < 10 or a.warmup < 0:
         ap.error("--rounds: expected at least 10")
@@ -512,6 +516,8 @@ def main(argv=None):
         print("building the tract worker:", " ".join(WORKER_CMD), flush=True)
         subprocess.run(WORKER_CMD, cwd=ROOT, check=True)
     exe = ROOT / a.worker
+    if a.scaling:
+        return scaling(a, exe, cpus, command)
 
     m32 = onnx.load(str(f32_path))
     m8 = onnx.load(str(int8_path))
@@ -774,6 +780,105 @@ def main(argv=None):
              f"{'single thread' if a.threads == 1 else f'{a.threads} threads'}, {ci.get('Model name', '?')}, "
              f"{date}" + ("" if idle else " (machine not idle)"))
     plot(ROOT / a.plot, names, wall, title)
+    print(out.read_text())
+    return 0
+
+
+def scaling(a, exe: Path, cpus: list[int] | None, command: str) -> int:
+    """tract with one intra-op thread against `--threads`, on one graph, in one worker
+    process: the two engines (the same optimised graph loaded twice) run alternately, run
+    by run, on the same inputs, so a host whose speed drifts (a shared VM) moves both."""
+    if a.threads < 2:
+        raise SystemExit("--scaling: expected --threads 2 or more")
+    if a.out == "docs/performance.md":
+        raise SystemExit("--scaling: name the document with --out (docs/performance.md is the peers')")
+    path = ROOT / a.scaling
+    m = onnx.load(str(path), load_external_data=False)
+    init = {i.name for i in m.graph.initializer}
+    inputs = [i for i in m.graph.input if i.name not in init]
+    tmp = Path(tempfile.mkdtemp(prefix="f2m_scaling_"))
+    npz = tmp / "inputs.npz"
+    if [i.name for i in inputs] == ["image"]:
+        # A graph without an EPE input (the authors'): seeded normal images of its size; the
+        # work does not depend on the values.
+        shape = [d.dim_value for d in inputs[0].type.tensor_type.shape.dim]
+        image = np.random.default_rng(0).standard_normal((a.frames, *shape), dtype=np.float32)
+        np.savez(npz, image=image)
+        src = f"{a.frames} seeded normal images {shape}"
+    else:
+        cfg = config_from_meta(graph_meta(m), m)
+        table = next(numpy_helper.to_array(i) for i in m.graph.initializer if i.name == EPE_TABLE)
+        image, epe, _ = make_inputs(ROOT / a.recording, ROOT / a.remap, cfg, table, a.frames)
+        np.savez(npz, image=image, epe=epe)
+        src = f"{a.frames} frames of `{a.recording}` through `{a.remap}`, the graph's EPE"
+    names = ["1 thread", f"{a.threads} threads"]
+    worker = Worker(exe, npz, {"one": path}, 1, extra=["--threads", str(a.threads), f"many={path}"])
+    key = {names[0]: "one", names[1]: "many"}
+    wall = {n: [] for n in names}
+    cpu = {n: [] for n in names}
+    pairs = []
+    started = datetime.datetime.now(datetime.timezone.utc)
+    own = {os.getpid(), worker.p.pid}
+    busy = []
+    print(f"{rel(path)}: {a.warmup} warm-up + {a.rounds} rounds of both", flush=True)
+    gc.collect()
+    gc.disable()
+    j0 = cpu_jiffies()
+    t0 = time.perf_counter()
+    try:
+        for r in range(-a.warmup, a.rounds):
+            k = r % a.frames
+            order = names if r % 2 == 0 else names[::-1]
+            got = {}
+            for n in order:
+                w = worker.ask(f"run {key[n]} {k}")
+                got[n] = (int(w[0]), int(w[1]))
+            if r < 0:
+                continue
+            for n in names:
+                wall[n].append(got[n][0])
+                cpu[n].append(got[n][1])
+            pairs.append(got[names[0]][0] / got[names[1]][0])
+            if r % 25 == 0:
+                busy.extend(others_running(own))
+    finally:
+        gc.enable()
+        worker.close()
+    secs = time.perf_counter() - t0
+    j1 = cpu_jiffies()
+    machine_busy = (j1[0] - j0[0]) / max(j1[1] - j0[1], 1) * (os.cpu_count() or 1)
+    st = {n: stats_ms(wall[n]) for n in names}
+    cst = {n: stats_ms(cpu[n]) for n in names}
+    ci = cpu_info()
+    date = started.strftime("%Y-%m-%d %H:%M UTC")
+    pr = sorted(pairs)
+    q = lambda f: pr[min(len(pr) - 1, int(f * len(pr)))]  # noqa: E731
+    L = [f"# Threads: tract with one intra-op thread against {a.threads}, `{rel(path)}`", "",
+         f"Generated by `benches/peers/run.py` on {date}; do not edit by hand, rerun it. Command (workspace "
+         f"root): `{command}`.", "",
+         f"The graph loaded twice into one tract worker (`tract_latency --serve`, f2m_runtime `Engine`, "
+         f"`set_threads(1)` and `set_threads({a.threads})`), {a.warmup} warm-up and {a.rounds} measured rounds; "
+         f"each round runs both once on the same input, in an order alternating each round. Inputs: {src}.", "",
+         "| engine | median ms | p90 ms | p99 ms | min ms | CPU ms (median, every thread) |", "|---|---|---|---|---|---|"]
+    for n in names:
+        s_ = st[n]
+        L.append(f"| tract f32, {n} | **{s_['median']:.2f}** | {s_['p90']:.2f} | {s_['p99']:.2f} | {s_['min']:.2f} "
+                 f"| {cst[n]['median']:.2f} |")
+    L += ["", f"**{a.threads} threads against 1: {st[names[0]]['median'] / st[names[1]]['median']:.2f}x lower median "
+          f"latency** (by minimum {st[names[0]]['min'] / st[names[1]]['min']:.2f}x); per round (the two runs of one "
+          f"round divided) the ratio's median is {q(0.5):.2f}x, its 10th and 90th percentiles {q(0.1):.2f}x and "
+          f"{q(0.9):.2f}x.", "",
+          "## Setup", "",
+          f"* CPU: {ci.get('Model name', '?')} (family {ci.get('CPU family', '?')}, model {ci.get('Model', '?')}), "
+          f"{os.cpu_count()} CPUs; SIMD: {', '.join(x for x in ('avx2', 'fma', 'avx512f', 'avx512_vnni', 'amx_tile') if x in ci.get('Flags', '').split())}. "
+          f"{platform.platform()}.",
+          f"* Load: {rel(path)} loaded in {worker.load_ms.get('one', 0):.0f} / {worker.load_ms.get('many', 0):.0f} ms. "
+          f"Run: {secs:.0f} s of rounds, " + (f"pinned to CPUs {sorted(cpus)}" if cpus else "not pinned")
+          + f"; the machine was busy {machine_busy:.2f} cores on average; "
+          + (f"other processes seen: {', '.join(sorted(set(busy)))}" if busy else "`pgrep -f 'cargo|rustc|qemu'` found nothing")
+          + ".", ""]
+    out = ROOT / a.out
+    out.write_text("\n".join(L))
     print(out.read_text())
     return 0
 

@@ -258,9 +258,10 @@ impl Partial {
             heartbeat_ms: f.heartbeat_ms.unwrap_or(1000).max(10),
             pace: !cli.no_pace && f.pace.unwrap_or(true),
             slow_ms: cli.slow_ms.or(f.slow_ms),
-            threads: match cli.threads.or(f.threads).unwrap_or(1) {
-                n @ 1..=64 => n as usize,
-                n => bail!("{name}: threads: {n}, expected 1..=64"),
+            threads: match cli.threads.or(f.threads) {
+                Some(n @ 1..=64) => n as usize,
+                Some(n) => bail!("{name}: threads: {n}, expected 1..=64"),
+                None => default_threads(cli.workers.or(f.workers).unwrap_or(1) as usize),
             },
             workers: match cli.workers.or(f.workers).unwrap_or(1) {
                 n @ 1..=16 => n as usize,
@@ -269,4 +270,15 @@ impl Partial {
             camera,
         })
     }
+}
+
+/// Intra-op threads when neither the command line nor the config names them: the CPUs
+/// this process may run on (its affinity and cgroup quota, `available_parallelism`),
+/// shared among the `workers`, at most 8. One frame's inference on every core is the
+/// lowest latency (the edge graph on a 2-core Zen 3: `f2m profile` p50 6.2 -> 4.6 ms;
+/// the authors' graph 1.5-1.7x; docs/firmware.md, "Threads and cold start"); the capture
+/// thread and the link mostly wait on the kernel.
+pub fn default_threads(workers: usize) -> usize {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cpus / workers.max(1)).clamp(1, 8)
 }

@@ -93,8 +93,8 @@ struct Cli {
     #[arg(long)]
     slow_ms: Option<u64>,
     /// Inference threads for one frame (tract's intra-op pool; `threads` in the config).
-    /// Default 1: on the 2-core host measured (docs/firmware.md, "Threads and cold start")
-    /// a second thread does not speed the edge graph up; large graphs gain.
+    /// Default: the CPUs this process may use, shared among the workers, at most 8
+    /// (docs/firmware.md, "Threads and cold start").
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     threads: Option<u16>,
     /// Inference threads working on alternating frames, each with its own fork of the
@@ -169,6 +169,13 @@ fn run() -> Result<()> {
     let layout = source.layout();
     let (pipeline, report) = startup::build_pipeline(&cfg, layout, recorded_calib.as_deref(), &mut link, &mut early)?;
     eprintln!("fish2meshd: {} -> {}", source.describe(), report.summary(&cfg.model));
+    eprintln!(
+        "fish2meshd: {} inference thread{} per frame, {} worker{}",
+        cfg.threads,
+        if cfg.threads == 1 { "" } else { "s" },
+        cfg.workers,
+        if cfg.workers == 1 { "" } else { "s" }
+    );
     if let Some(w) = report.graph_from.warning() {
         eprintln!("fish2meshd: WARNING: {w}");
     }

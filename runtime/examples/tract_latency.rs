@@ -40,12 +40,12 @@
 //! optimised, one state reused, EPE set once; `--threads N` and `--tract-only` (tract's
 //! own softmax and LayerNorm, [`RowOps::Tract`](f2m_runtime::infer::RowOps::Tract)) apply to the graphs named
 //! after them, [`Engine::set_threads`](f2m_runtime::infer::Engine::set_threads)), reads `image` `[K, 1, 3, H, W]` (or
-//! `[K, 3, H, W]`) and `epe` `[1, T, C]` from the npz, prints `ready <name> <load_ms>` per
+//! `[K, 3, H, W]`) and, for graphs with an EPE input, `epe` `[1, T, C]` from the npz, prints `ready <name> <load_ms>` per
 //! graph and then `ready`, and answers one line per command on stdin:
 //!
 //! - `run <name> <k>`: copy input `k` into the engine's image tensor (not timed), one
 //!   [`Engine::run`](f2m_runtime::infer::Engine::run), reply
-//!   `ok <wall_ns> <process_cpu_ns> <p0> ... <p156>` (the 157 outputs, shortest exact f32
+//!   `ok <wall_ns> <process_cpu_ns> <p0> ... <p156>` (the 157 outputs, or 229 for `rotmat229` graphs, shortest exact f32
 //!   text);
 //! - `probe <n> <reps>`: a square `n x n` by `n x n` f32 matmul (constant right-hand side)
 //!   through tract's own optimised kernel, `reps` timed runs, reply
@@ -387,7 +387,7 @@ mod serve {
     use std::time::Instant;
 
     use anyhow::{bail, Context, Result};
-    use f2m_runtime::infer::{Engine, RowOps, Shapes, N_PARAMS};
+    use f2m_runtime::infer::{Engine, RowOps, Shapes, MAX_PARAMS};
     use tract_onnx::prelude::*;
     use tract_onnx::tract_core::ops::einsum::EinSum;
 
@@ -427,7 +427,8 @@ mod serve {
         w: usize,
         /// `K` images of `3 H W` values each.
         images: Vec<f32>,
-        epe_tc: (usize, usize),
+        /// The EPE `[1, T, C]`, for graphs that take it as an input (the authors' does not).
+        epe_tc: Option<(usize, usize)>,
         epe: Vec<f32>,
     }
 
@@ -438,10 +439,19 @@ mod serve {
                 [_, 1, 3, h, w] | [_, 3, h, w] => (*h, *w),
                 s => bail!("{}: `image`: expected [K, 1, 3, H, W] or [K, 3, H, W], found {s:?}", path.display()),
             };
-            let (eshape, epe) = npz_f32(path, "epe")?;
-            let epe_tc = match eshape.as_slice() {
-                [1, t, c] => (*t, *c),
-                s => bail!("{}: `epe`: expected [1, T, C], found {s:?}", path.display()),
+            let has_epe = npyz::npz::NpzArchive::open(path)
+                .with_context(|| format!("{}: open npz", path.display()))?
+                .by_name("epe")
+                .with_context(|| format!("{}: read array `epe`", path.display()))?
+                .is_some();
+            let (epe_tc, epe) = if has_epe {
+                let (eshape, epe) = npz_f32(path, "epe")?;
+                match eshape.as_slice() {
+                    [1, t, c] => (Some((*t, *c)), epe),
+                    s => bail!("{}: `epe`: expected [1, T, C], found {s:?}", path.display()),
+                }
+            } else {
+                (None, Vec::new())
             };
             Ok(Inputs { h, w, images, epe_tc, epe })
         }
@@ -455,14 +465,15 @@ mod serve {
     fn run_one(engine: &mut Engine, inputs: &Inputs, k: usize) -> Result<String> {
         let image = inputs.image(k).with_context(|| format!("input {k}: out of range"))?;
         engine.image_mut()?.copy_from_slice(image);
-        let mut params = [0f32; N_PARAMS];
+        let mut buf = [0f32; MAX_PARAMS];
+        let params = &mut buf[..engine.n_params()];
         let c0 = process_cpu_ns();
         let t0 = Instant::now();
-        engine.run(&mut params)?;
+        engine.run(params)?;
         let wall_ns = t0.elapsed().as_nanos();
         let cpu_ns = process_cpu_ns().saturating_sub(c0);
         let mut line = format!("ok {wall_ns} {cpu_ns}");
-        for p in params {
+        for p in params.iter() {
             line.push(' ');
             line.push_str(&p.to_string());
         }
@@ -529,14 +540,16 @@ mod serve {
         }
         let inputs_path = inputs_path.context("--serve: expected --inputs <npz>")?;
         let inputs = Inputs::read(&inputs_path)?;
-        let shapes = Shapes { input_h: inputs.h, input_w: inputs.w, epe: Some(inputs.epe_tc) };
+        let shapes = Shapes { input_h: inputs.h, input_w: inputs.w, epe: inputs.epe_tc };
         let stdout = std::io::stdout();
         let mut out = stdout.lock();
         let mut engines: Vec<(String, Engine)> = Vec::new();
         for (name, path, threads, row_ops) in models {
             let t0 = Instant::now();
             let mut engine = Engine::load_with(&path, shapes, row_ops)?;
-            engine.set_epe(&inputs.epe)?;
+            if inputs.epe_tc.is_some() {
+                engine.set_epe(&inputs.epe)?;
+            }
             engine.set_threads(threads)?;
             writeln!(out, "ready {name} {:.1}", t0.elapsed().as_secs_f64() * 1e3)?;
             engines.push((name, engine));

@@ -85,3 +85,33 @@ fn replay_matches_onnxruntime_numpy_on_random_edge_within_its_rounding_floor() {
     assert_eq!(w.frames, 4);
     assert!(w.joints_m <= 2e-3, "max |joints_in_cam_m - golden| = {:.3e} m (bound 2e-3 m)", w.joints_m);
 }
+
+/// The same frames through 1, 2 and 3 intra-op threads give the same bits: every op splits
+/// its output in whole rows, tiles or batch elements (`infer::split`, tract's matmul tiles),
+/// so no value's arithmetic depends on the thread count. The random edge graph amplifies
+/// any rounding difference ~10^3-fold, so a split that changed one would show.
+#[test]
+fn params_are_bit_identical_whatever_the_thread_count() {
+    let model = "tests/fixtures/random_edge.onnx";
+    let mut runs: Vec<Vec<Vec<u32>>> = Vec::new();
+    for threads in [1, 2, 3] {
+        let (mut reader, builder, layout) = f2m_tests::pipeline::replay(RECORDING, model, None);
+        let (mut pipeline, _) = builder.build(layout).unwrap();
+        pipeline.set_threads(threads).unwrap();
+        let (mut buf, mut pose, mut frames) = (Vec::new(), Pose::default(), Vec::new());
+        for i in 0..reader.frame_count() {
+            let frame = reader.read_frame(i, &mut buf).unwrap();
+            let meta = frame.meta;
+            pipeline.process(&meta.layout, frame.payload, meta.v4l2_sequence, meta.ts_capture_ns, &mut pose).unwrap();
+            frames.push(pipeline.last_params().iter().map(|p| p.to_bits()).collect());
+        }
+        assert_eq!(frames.len(), 4);
+        runs.push(frames);
+    }
+    for (t, run) in runs.iter().enumerate().skip(1) {
+        for (i, (a, b)) in runs[0].iter().zip(run).enumerate() {
+            let differing = a.iter().zip(b).filter(|(x, y)| x != y).count();
+            assert_eq!(differing, 0, "frame {i}: {differing} of {} params differ between 1 and {} threads", a.len(), t + 1);
+        }
+    }
+}

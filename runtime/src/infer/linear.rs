@@ -893,10 +893,17 @@ mod x86 {
         let panels = n.div_ceil(nr);
         let mut spill = [0f32; 8 * 32];
         debug_assert!(MR * nr <= spill.len());
+        // Panels in groups that stay in L2 while every row block passes them; without the
+        // groups a weight larger than L2 (the authors' graph: 4 to 16 MB) streamed from L3
+        // once per 6 or 8 rows, and two threads shared that bandwidth.
+        let group = (panel_budget() / (k * ldb * 4).max(1)).clamp(1, panels.max(1));
+        let mut p0 = 0;
+        while p0 < panels {
+        let p1 = (p0 + group).min(panels);
         let mut r0 = 0;
         while r0 < rows {
             let mr = MR.min(rows - r0);
-            for p in 0..panels {
+            for p in p0..p1 {
                 let cols = nr.min(n - p * nr);
                 // SAFETY: in bounds by the caller's promise: rows r0..r0 + mr of A and C,
                 // panel p of the packed weights and bias, columns p * nr .. + cols.
@@ -932,6 +939,16 @@ mod x86 {
             }
             r0 += mr;
         }
+        p0 = p1;
+        }
+    }
+
+    /// Bytes of packed weight panels a row block sweeps before the next row block
+    /// (`F2M_LINEAR_PANEL_BYTES` overrides it, for measuring): about half of the smallest
+    /// L2 of the x86 hosts measured (Zen 3: 512 KiB a core).
+    fn panel_budget() -> usize {
+        static B: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+        *B.get_or_init(|| std::env::var("F2M_LINEAR_PANEL_BYTES").ok().and_then(|v| v.parse().ok()).unwrap_or(256 * 1024))
     }
 
     /// `C = A B^T` for a small product of two computed operands (attention's `Q K^T`): B
