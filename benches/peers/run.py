@@ -6,6 +6,8 @@
     .venv/bin/python benches/peers/run.py --rounds 600 --warmup 40 --cpu 1
     .venv/bin/python benches/peers/run.py --threads 2 --out docs/performance_2threads.md \
         --plot docs/performance_2threads.png      # every engine on two threads
+    .venv/bin/python benches/peers/run.py --scaling models/edge/edge_f32.onnx --threads 2 \
+        --out docs/performance_threads_edge.md    # tract alone: 1 thread against 2, run by run
 
 Method:
 * Inputs: `--frames` frames of the demo recording (`models/demo/demo.f2mrec`) through the
