@@ -191,18 +191,31 @@ impl PackedLinear {
 
     /// Output rows `c` (`c.len() / N` of them) from the rows of `a` that `from` names (A's
     /// row index per output row), or from `a`'s rows in order when `from` is `None`.
-    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, unreachable_code))]
     fn compute_rows(&self, a: &[f32], from: Option<&[u32]>, c: &mut [f32]) -> TractResult<()> {
-        let (k, n) = (self.k, self.n);
+        let n = self.n;
         ensure!(n > 0 && c.len() % n == 0, "Linear output of {} values is not rows of N = {n}", c.len());
-        let rows = c.len() / n;
+        let panels = n.div_ceil(self.backend.nr());
+        // SAFETY: `c` is `rows x N`, exclusively borrowed.
+        unsafe { self.compute_panels(a, from, c.len() / n, c.as_mut_ptr(), 0..panels) }
+    }
+
+    /// Panels `panels` (columns `panels.start * NR ..` up to N) of all `rows` output rows,
+    /// into `c` (`rows x N`, row-major), from the rows of `a` as in [`Self::compute_rows`].
+    ///
+    /// # Safety
+    /// `c` is valid for writes of `rows x N` values, and nothing else reads or writes those
+    /// columns of those rows meanwhile (other calls may write other panels).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, unreachable_code))]
+    unsafe fn compute_panels(&self, a: &[f32], from: Option<&[u32]>, rows: usize, c: *mut f32, panels: std::ops::Range<usize>) -> TractResult<()> {
+        let (k, n) = (self.k, self.n);
+        ensure!(panels.start <= panels.end && panels.end <= n.div_ceil(self.backend.nr()), "Linear panels {panels:?} of {n} columns");
         match from {
             Some(f) => {
                 ensure!(f.len() == rows, "Linear row table of {} for {rows} output rows", f.len());
                 let a_rows = a.len() / k.max(1);
                 ensure!(f.iter().all(|&r| (r as usize) < a_rows), "Linear row table names a row past the input's {a_rows}");
             }
-            None => ensure!(a.len() == rows * k, "Linear output of {} values for {} input rows of N = {n}", c.len(), a.len() / k.max(1)),
+            None => ensure!(a.len() == rows * k, "Linear output of {} values for {} input rows of N = {n}", rows * n, a.len() / k.max(1)),
         }
         let pv = self.packed.try_as_plain_ram()?;
         let bv = self.bias.try_as_plain_ram()?;
@@ -211,11 +224,12 @@ impl PackedLinear {
         match self.backend {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the backend was picked from the host's features (`Backend::detect`, or a
-            // test that checked them); slice lengths are checked above.
-            Backend::Avx512 => unsafe { x86::gemm_avx512(a, from, rows, k, n, packed, bias, self.gelu, c) },
+            // test that checked them); slice lengths and the panel range are checked above, `c`
+            // by the caller's promise.
+            Backend::Avx512 => unsafe { x86::gemm_avx512(a, from, rows, k, n, packed, bias, self.gelu, c, panels) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
-            Backend::Avx2 => unsafe { x86::gemm_avx2(a, from, rows, k, n, packed, bias, self.gelu, c) },
+            Backend::Avx2 => unsafe { x86::gemm_avx2(a, from, rows, k, n, packed, bias, self.gelu, c, panels) },
             #[cfg(not(target_arch = "x86_64"))]
             _ => bail!("Linear backend {:?} is not built for this architecture", self.backend),
         }
@@ -277,13 +291,28 @@ impl PackedLinear {
                 let (k, n) = (self.k, self.n);
                 let work = cv.len() * k;
                 let from = self.rows.as_ref().map(|m| &m.from[..]);
-                super::split::par_rows(cv, n, self.backend.mr(), work, |first, chunk| {
-                    let rows = chunk.len() / n;
-                    match from {
-                        Some(f) => self.compute_rows(av, Some(&f[first..first + rows]), chunk),
-                        None => self.compute_rows(&av[first * k..(first + rows) * k], None, chunk),
-                    }
-                })?;
+                let rows = cv.len() / n;
+                let panels = n.div_ceil(self.backend.nr());
+                if n > rows && panels > 1 {
+                    // Few rows, wide W (the late stages; the weight is the larger operand):
+                    // split the columns, so each thread streams its share of W once, and the
+                    // pieces are whole panels (a 16-row layer in 6-row tiles split by rows
+                    // is 12 rows against 4).
+                    let c = super::split::SharedOut(cv.as_mut_ptr());
+                    super::split::par_ranges(panels, work, |p| {
+                        // SAFETY: `c` is this op's `rows x N` output; the pieces' panel ranges
+                        // are disjoint, so are the columns they write.
+                        unsafe { self.compute_panels(av, from, rows, c.get(), p) }
+                    })?;
+                } else {
+                    super::split::par_rows(cv, n, self.backend.mr(), work, |first, chunk| {
+                        let rows = chunk.len() / n;
+                        match from {
+                            Some(f) => self.compute_rows(av, Some(&f[first..first + rows]), chunk),
+                            None => self.compute_rows(&av[first * k..(first + rows) * k], None, chunk),
+                        }
+                    })?;
+                }
             }
         }
         Ok(c)
@@ -859,14 +888,19 @@ mod x86 {
     /// panels stream past), panels of `NR` columns (inner); the last panel, when `n` is not
     /// a multiple of `NR`, goes through a stack tile and only its `n` columns are copied.
     #[inline(always)]
-    unsafe fn gemm<V: Lanes, const MR: usize, const P: usize>(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
+    unsafe fn gemm<V: Lanes, const MR: usize, const P: usize>(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: *mut f32, panels: std::ops::Range<usize>) {
         let nr = P * V::W;
-        let panels = n.div_ceil(nr);
+        let all = n.div_ceil(nr);
         debug_assert!(from.is_some_and(|f| f.len() == rows && f.iter().all(|&r| (r as usize + 1) * k <= a.len())) || a.len() >= rows * k);
-        debug_assert!(c.len() >= rows * n && packed.len() >= panels * k * nr && bias.len() >= panels * nr);
+        debug_assert!(packed.len() >= all * k * nr && bias.len() >= all * nr && panels.end <= all);
+        if panels.start >= panels.end {
+            return;
+        }
+        // Columns `panels.start * nr ..` of every row, `cols` of them; C's rows keep stride `n`.
+        let (p0, cols) = (panels.start, n.min(panels.end * nr) - panels.start * nr);
         // SAFETY: the caller checked the lengths: rows of A (in order or through `from`), the
-        // packed panels and bias, and C's rows.
-        unsafe { gemm_ptr::<V, MR, P>(a.as_ptr(), k, from, rows, k, n, packed.as_ptr(), P * V::W, bias.as_ptr(), gelu_after, c.as_mut_ptr(), n) }
+        // packed panels and bias, and promised C's `rows x n` (these columns its own).
+        unsafe { gemm_ptr::<V, MR, P>(a.as_ptr(), k, from, rows, k, cols, packed.as_ptr().add(p0 * k * nr), nr, bias.as_ptr().add(p0 * nr), gelu_after, c.add(p0 * nr), n) }
     }
 
     /// [`gemm`] on pointers and row strides: A's row `i` at `a + from[i] * lda` (or
@@ -1033,18 +1067,26 @@ mod x86 {
         }
     }
 
+    /// Panels `panels` of `c = a W + b` (`c`: `rows x n`, those columns).
+    ///
     /// # Safety
-    /// AVX-512F present; `packed` and `bias` packed for 32-column panels.
+    /// AVX-512F present; `packed` and `bias` packed for 32-column panels; `c` valid for
+    /// `rows x n` and those columns written by no one else meanwhile.
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn gemm_avx512(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
-        unsafe { gemm::<Z, 8, 2>(a, from, rows, k, n, packed, bias, gelu_after, c) }
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn gemm_avx512(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: *mut f32, panels: std::ops::Range<usize>) {
+        unsafe { gemm::<Z, 8, 2>(a, from, rows, k, n, packed, bias, gelu_after, c, panels) }
     }
 
+    /// As [`gemm_avx512`], for AVX2 + FMA.
+    ///
     /// # Safety
-    /// AVX2 and FMA present; `packed` and `bias` packed for 16-column panels.
+    /// AVX2 and FMA present; `packed` and `bias` packed for 16-column panels; `c` as for
+    /// [`gemm_avx512`].
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn gemm_avx2(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: &mut [f32]) {
-        unsafe { gemm::<Y, 6, 2>(a, from, rows, k, n, packed, bias, gelu_after, c) }
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn gemm_avx2(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: *mut f32, panels: std::ops::Range<usize>) {
+        unsafe { gemm::<Y, 6, 2>(a, from, rows, k, n, packed, bias, gelu_after, c, panels) }
     }
 }
 

@@ -82,6 +82,41 @@ pub(super) fn par_rows<T: Send>(
     })
 }
 
+/// `f(range)` over `0..units` (a Linear's weight panels), split across the installed pool
+/// as [`par_rows`] splits rows: ranges of whole units, one to four per thread by `work`,
+/// inline when small. Each unit is computed whole by one call, so results do not depend
+/// on the thread count.
+pub(super) fn par_ranges(units: usize, work: usize, f: impl Fn(std::ops::Range<usize>) -> TractResult<()> + Sync + Send) -> TractResult<()> {
+    if work < min_work() || units < 2 {
+        return f(0..units);
+    }
+    let pool = match multithread::current_tract_executor() {
+        Executor::MultiThread(pool) if pool.current_num_threads() > 1 => pool,
+        _ => return f(0..units),
+    };
+    let threads = pool.current_num_threads();
+    let pieces = (work / min_work()).clamp(threads, pieces_per_thread().max(1) * threads);
+    let Some(per) = piece_rows(units, 1, pieces) else {
+        return f(0..units);
+    };
+    use rayon::prelude::*;
+    pool.install(|| (0..units.div_ceil(per)).into_par_iter().try_for_each(|i| f(i * per..((i + 1) * per).min(units))))
+}
+
+/// An output buffer that pieces on several threads write in disjoint parts of (the
+/// columns of a Linear's rows). Whoever calls [`SharedOut::get`] promises disjointness.
+#[derive(Clone, Copy)]
+pub(super) struct SharedOut(pub *mut f32);
+// SAFETY: only a pointer; the writes through it are the callers' promise (disjoint parts,
+// the buffer outliving the split, which `par_ranges` joins before it returns).
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+impl SharedOut {
+    pub(super) fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -157,6 +192,30 @@ mod tests {
         assert_eq!(count(min_work()), 2, "at the threshold: one piece per thread");
         assert_eq!(count(3 * min_work()), 3);
         assert_eq!(count(1000 * min_work()), 2 * pieces_per_thread().max(1), "capped per thread");
+    }
+
+    #[test]
+    fn every_range_is_covered_once() {
+        let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap());
+        for units in [1usize, 2, 3, 7, 48, 100] {
+            let hits: Vec<AtomicUsize> = (0..units).map(|_| AtomicUsize::new(0)).collect();
+            let calls = AtomicUsize::new(0);
+            pool.install(|| {
+                multithread_tract_scope(Executor::MultiThread(pool.clone()), || {
+                    par_ranges(units, 1 << 20, |r| {
+                        calls.fetch_add(1, Ordering::Relaxed);
+                        r.for_each(|u| {
+                            hits[u].fetch_add(1, Ordering::Relaxed);
+                        });
+                        Ok(())
+                    })
+                })
+            })
+            .unwrap();
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1), "{units} units: each once");
+            let calls = calls.load(Ordering::Relaxed);
+            assert!(if units < 2 { calls == 1 } else { (2..=8).contains(&calls) }, "{units} units: {calls} pieces");
+        }
     }
 
     #[test]
