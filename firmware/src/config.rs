@@ -273,12 +273,12 @@ impl Partial {
 }
 
 /// Intra-op threads when neither the command line nor the config names them: the CPUs
-/// this process may run on (its affinity and cgroup quota, `available_parallelism`),
-/// shared among the `workers`, at most 8. One frame's inference on every core is the
-/// lowest latency (the edge graph on a 2-core Zen 3: `f2m profile` p50 6.2 -> 4.6 ms;
-/// the authors' graph 1.5-1.7x; docs/firmware.md, "Threads and cold start"); the capture
-/// thread and the link mostly wait on the kernel.
+/// this process may run on (its affinity and cgroup quota, `available_parallelism`) less
+/// one, shared among the `workers`, at least 1 and at most 8. The core left over is the
+/// capture thread's and the link's (and the rest of the headset's): with every core on
+/// inference, the VM test's capture under emulation fell from 57-60 to 53-56 of 60 fps
+/// (docs/firmware.md, "Threads and cold start").
 pub fn default_threads(workers: usize) -> usize {
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-    (cpus / workers.max(1)).clamp(1, 8)
+    (cpus.saturating_sub(1) / workers.max(1)).clamp(1, 8)
 }

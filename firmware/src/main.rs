@@ -93,8 +93,8 @@ struct Cli {
     #[arg(long)]
     slow_ms: Option<u64>,
     /// Inference threads for one frame (tract's intra-op pool; `threads` in the config).
-    /// Default: the CPUs this process may use, shared among the workers, at most 8
-    /// (docs/firmware.md, "Threads and cold start").
+    /// Default: the CPUs this process may use less one (capture and the link), shared among
+    /// the workers, 1 to 8 (docs/firmware.md, "Threads and cold start").
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     threads: Option<u16>,
     /// Inference threads working on alternating frames, each with its own fork of the
