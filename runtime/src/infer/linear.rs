@@ -653,6 +653,7 @@ mod x86 {
     /// kernel of form `F` (0: [`ErfForm::Avx512`], 1: [`ErfForm::Fma`], 2:
     /// [`ErfForm::Portable`]).
     #[inline(always)]
+    #[allow(clippy::excessive_precision)] // tract-linalg's constants, as written there
     unsafe fn erf<V: Lanes, const F: u8>(x: V) -> V {
         const A: [f32; 6] = [0.0705230784, 0.0422820123, 0.0092705272, 0.0001520143, 0.0002765672, 0.0000430638];
         unsafe {
@@ -888,6 +889,7 @@ mod x86 {
     /// panels stream past), panels of `NR` columns (inner); the last panel, when `n` is not
     /// a multiple of `NR`, goes through a stack tile and only its `n` columns are copied.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn gemm<V: Lanes, const MR: usize, const P: usize>(a: &[f32], from: Option<&[u32]>, rows: usize, k: usize, n: usize, packed: &[f32], bias: &[f32], gelu_after: Option<ErfForm>, c: *mut f32, panels: std::ops::Range<usize>) {
         let nr = P * V::W;
         let all = n.div_ceil(nr);
