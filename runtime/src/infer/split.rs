@@ -59,7 +59,7 @@ pub(super) fn par_rows<T: Send>(
     f: impl Fn(usize, &mut [T]) -> TractResult<()> + Sync + Send,
 ) -> TractResult<()> {
     let row_len = row_len.max(1);
-    debug_assert!(out.len() % row_len == 0);
+    debug_assert!(out.len().is_multiple_of(row_len));
     let rows = out.len() / row_len;
     if work < min_work() || rows < 2 {
         return f(0, out);
