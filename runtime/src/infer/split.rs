@@ -45,12 +45,29 @@ pub(super) fn piece_rows(rows: usize, align: usize, pieces: usize) -> Option<usi
     Some(tiles.div_ceil(pieces) * align)
 }
 
+/// The installed pool and the piece size, in units, for `units` units of work `work`
+/// split in multiples of `align`: one to four pieces per thread (one per `MIN_WORK` of
+/// `work`); `None`: stay inline (one thread, a small op, fewer than two tiles).
+fn plan(units: usize, align: usize, work: usize) -> Option<(std::sync::Arc<rayon::ThreadPool>, usize)> {
+    if work < min_work() || units < 2 {
+        return None;
+    }
+    let pool = match multithread::current_tract_executor() {
+        Executor::MultiThread(pool) if pool.current_num_threads() > 1 => pool,
+        _ => return None,
+    };
+    let threads = pool.current_num_threads();
+    let pieces = (work / min_work()).clamp(threads, pieces_per_thread().max(1) * threads);
+    let piece = piece_rows(units, align, pieces)?;
+    Some((pool, piece))
+}
+
 /// `f(first_row, rows)` over `out`, viewed as rows of `row_len`, split across the pool
 /// that [`Engine::run`](super::Engine::run) installed, in one to four pieces per thread
 /// (one per `MIN_WORK` of `work`), each a multiple of `align` rows, when `work` is at
-/// least the split threshold; inline
-/// otherwise (one thread, a small op, fewer than two tiles). Each piece is whole rows, so
-/// a row's arithmetic, and its result, do not depend on the thread count.
+/// least the split threshold; inline otherwise (one thread, a small op, fewer than two
+/// tiles). Each piece is whole rows, so a row's arithmetic, and its result, do not depend
+/// on the thread count.
 pub(super) fn par_rows<T: Send>(
     out: &mut [T],
     row_len: usize,
@@ -60,17 +77,7 @@ pub(super) fn par_rows<T: Send>(
 ) -> TractResult<()> {
     let row_len = row_len.max(1);
     debug_assert!(out.len().is_multiple_of(row_len));
-    let rows = out.len() / row_len;
-    if work < min_work() || rows < 2 {
-        return f(0, out);
-    }
-    let pool = match multithread::current_tract_executor() {
-        Executor::MultiThread(pool) if pool.current_num_threads() > 1 => pool,
-        _ => return f(0, out),
-    };
-    let threads = pool.current_num_threads();
-    let pieces = (work / min_work()).clamp(threads, pieces_per_thread().max(1) * threads);
-    let Some(piece) = piece_rows(rows, align, pieces) else {
+    let Some((pool, piece)) = plan(out.len() / row_len, align, work) else {
         return f(0, out);
     };
     use rayon::prelude::*;
@@ -87,16 +94,7 @@ pub(super) fn par_rows<T: Send>(
 /// inline when small. Each unit is computed whole by one call, so results do not depend
 /// on the thread count.
 pub(super) fn par_ranges(units: usize, work: usize, f: impl Fn(std::ops::Range<usize>) -> TractResult<()> + Sync + Send) -> TractResult<()> {
-    if work < min_work() || units < 2 {
-        return f(0..units);
-    }
-    let pool = match multithread::current_tract_executor() {
-        Executor::MultiThread(pool) if pool.current_num_threads() > 1 => pool,
-        _ => return f(0..units),
-    };
-    let threads = pool.current_num_threads();
-    let pieces = (work / min_work()).clamp(threads, pieces_per_thread().max(1) * threads);
-    let Some(per) = piece_rows(units, 1, pieces) else {
+    let Some((pool, per)) = plan(units, 1, work) else {
         return f(0..units);
     };
     use rayon::prelude::*;
