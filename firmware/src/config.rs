@@ -234,6 +234,10 @@ impl Partial {
             }
             osc.root_height_m = h;
         }
+        let workers = match cli.workers.or(f.workers).unwrap_or(1) {
+            n @ 1..=16 => n as usize,
+            n => bail!("{name}: workers: {n}, expected 1..=16"),
+        };
         Ok(Config {
             use_compiled: true,
             filter,
@@ -261,12 +265,9 @@ impl Partial {
             threads: match cli.threads.or(f.threads) {
                 Some(n @ 1..=64) => n as usize,
                 Some(n) => bail!("{name}: threads: {n}, expected 1..=64"),
-                None => default_threads(cli.workers.or(f.workers).unwrap_or(1) as usize),
+                None => default_threads(workers),
             },
-            workers: match cli.workers.or(f.workers).unwrap_or(1) {
-                n @ 1..=16 => n as usize,
-                n => bail!("{name}: workers: {n}, expected 1..=16"),
-            },
+            workers,
             camera,
         })
     }

@@ -123,7 +123,7 @@ mod tests {
     use tract_onnx::tract_core::tract_linalg::multithread::multithread_tract_scope;
 
     #[test]
-    fn pieces_are_whole_tiles_one_per_thread() {
+    fn pieces_are_whole_tiles() {
         assert_eq!(piece_rows(512, 6, 2), Some(258)); // 43 + 43 tiles (the last one short)
         assert_eq!(piece_rows(512, 8, 2), Some(256));
         assert_eq!(piece_rows(10, 6, 2), Some(6)); // a tile and a partial one
